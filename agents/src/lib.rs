@@ -1,3 +1,71 @@
 //! `shoal-agents` owns what runs on a vehicle: the leader reference and its broadcast, the
 //! formation error, the dynamic event trigger (DETM) and the adaptive fault-tolerant controller
-//! (DAFTC). Each piece is a sans-IO state machine stepped with the tick it is handed.
+//! (DAFTC). Each piece is a sans-IO state machine stepped with the tick it is handed: the inline
+//! engine calls [`Agent::step`] directly, the agent process calls it with what iceoryx2 delivered.
+
+pub mod controller;
+pub mod follower;
+pub mod hold;
+pub mod leader;
+pub mod open_loop;
+pub mod reference;
+pub mod trigger;
+
+use shoal_channel::{AgentTelemetry, Delivery, Dof6, StateSample, VehicleState};
+
+pub use controller::{ControlGains, Feedforward};
+pub use follower::{Follower, FollowerConfig, Hull, ReferenceMode};
+pub use leader::LeaderAgent;
+pub use open_loop::OpenLoopAgent;
+pub use reference::{LeaderPath, LeaderReference, LeaderState};
+pub use trigger::{DynamicTrigger, TriggerRule};
+
+/// A numerical failure inside an agent, named by vehicle and time.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum AgentError {
+    #[error("vehicle {vehicle}: pitch singularity in the controller at t = {t} s")]
+    Singularity { vehicle: u32, t: f64 },
+    #[error("vehicle {vehicle}: non-finite command at t = {t} s")]
+    NonFinite { vehicle: u32, t: f64 },
+}
+
+/// An agent's output for one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentOutput {
+    /// τ_k, native layout.
+    pub tau: Dof6,
+    /// The sample stamped t_k, if the trigger fired (or the leader broadcast is due).
+    pub sample: Option<StateSample>,
+    pub telemetry: AgentTelemetry,
+}
+
+/// The three kinds of agent a node can run.
+pub enum Agent {
+    Leader(LeaderAgent),
+    Follower(Box<Follower>),
+    OpenLoop(OpenLoopAgent),
+}
+
+impl Agent {
+    /// One tick: `own` is the vehicle's plant state at t_k (ignored by the leader).
+    pub fn step(
+        &mut self,
+        k: u64,
+        own: &VehicleState,
+        deliveries: &[Delivery],
+    ) -> Result<AgentOutput, AgentError> {
+        match self {
+            Agent::Leader(l) => Ok(AgentOutput {
+                tau: [0.0; 6],
+                sample: l.step(k),
+                telemetry: AgentTelemetry::NONE,
+            }),
+            Agent::Follower(f) => f.step(k, &own.eta, &own.nu, deliveries),
+            Agent::OpenLoop(o) => Ok(AgentOutput {
+                tau: o.step(k),
+                sample: None,
+                telemetry: AgentTelemetry::NONE,
+            }),
+        }
+    }
+}

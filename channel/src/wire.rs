@@ -80,13 +80,37 @@ impl LeaderEstimate {
 #[repr(C)]
 pub struct StateSample {
     pub sender: u32,
-    pub _pad: u32,
+    /// How receivers reconstruct the sender between samples: a [`Hold`] code (the sender's own
+    /// setting travels with the sample, so a per-vehicle override needs no agreement elsewhere).
+    pub hold: u32,
     /// Per-sender sequence number, 0 for the sample at t = 0.
     pub seq: u64,
     pub t_sent: f64,
     pub eta: Dof6,
     pub eta_dot: Dof6,
     pub leader: LeaderEstimate,
+}
+
+/// How a sample is held between triggers (SPEC §2 DETM), shared by sender and receivers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Hold {
+    /// The paper's zero-order hold: η̂ = η(t_k), η̂̇ = η̇(t_k).
+    Zoh = 0,
+    /// First-order extrapolation: η̂ = η(t_k) + η̇(t_k)(t − t_k).
+    Predictive = 1,
+    /// The sender's slot moves with its own leader estimate: η̂ = η̂₀(t) + δ + e_η(t_k).
+    Formation = 2,
+}
+
+impl Hold {
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Hold::Zoh),
+            1 => Some(Hold::Predictive),
+            2 => Some(Hold::Formation),
+            _ => None,
+        }
+    }
 }
 
 /// A sample copy handed to one receiver at the first tick with t_k ≥ `arrival_t`.
@@ -118,6 +142,8 @@ pub struct AgentTelemetry {
     pub kind: u32,
     /// 1 when this tick produced a sample.
     pub triggered: u32,
+    /// Sequence number of that sample (meaningful when `triggered` is 1).
+    pub sample_seq: u64,
     /// Dynamic threshold σ_k used for this tick's trigger decision (eq. 17).
     pub sigma: f64,
     /// ‖ξ_k‖² (weighted), the trigger's measurement-error norm (eq. 16).
@@ -143,6 +169,7 @@ impl AgentTelemetry {
     pub const NONE: Self = Self {
         kind: TELEMETRY_NONE,
         triggered: 0,
+        sample_seq: 0,
         sigma: 0.0,
         xi_sq: 0.0,
         s_norm: 0.0,

@@ -1,0 +1,339 @@
+//! The distributed adaptive fault-tolerant controller (DAFTC, paper §3.2) as SPEC §2 fixes it:
+//! sliding surface (eq. 18), RBF network with a constant neuron, control law (eq. 24) with an
+//! optional nominal feed-forward, and the adaptive laws for Ŵ (eq. 26) and Λ̂ (eq. 25 corrected,
+//! with dead-zone and projection), each one explicit Euler step per tick.
+
+use nalgebra::{Const, DVector, Dyn, OMatrix, SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+use shoal_plant::{Dynamics, Singularity};
+
+/// Controller gains and adaptation settings (SPEC §4 `[control]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ControlGains {
+    /// K of the sliding surface s = e_v + K e_η (eq. 18).
+    pub k: f64,
+    /// K_s, the linear sliding gain (eq. 24).
+    pub k_s: f64,
+    /// K_r, the robust gain on tanh(s/ε) (the paper's K_d).
+    pub k_r: f64,
+    /// ε, the boundary layer of tanh(s/ε).
+    pub epsilon: f64,
+    /// Γ_W and σ_W of eq. 26.
+    pub gamma_w: f64,
+    pub sigma_w: f64,
+    /// γ_λ and σ_λ of the Λ̂ law.
+    pub gamma_lambda: f64,
+    pub sigma_lambda: f64,
+    /// Projection floor of λ̂ (Assumption 2 gives λ ≥ λ_min > 0).
+    pub lambda_min: f64,
+    /// The Λ̂ gradient only acts while ‖s‖ < this.
+    pub lambda_deadzone: f64,
+    /// m, the number of Gaussian neurons (a constant neuron is added).
+    pub rbf_neurons: usize,
+    /// b, the Gaussian width.
+    pub rbf_width: f64,
+}
+
+impl ControlGains {
+    /// The paper's values (§4.1(4)) with SPEC §2's adaptation settings.
+    pub const PAPER: Self = Self {
+        k: 1.5,
+        k_s: 10.0,
+        k_r: 0.5,
+        epsilon: 0.5,
+        gamma_w: 5.0,
+        sigma_w: 0.01,
+        gamma_lambda: 0.8,
+        sigma_lambda: 0.01,
+        lambda_min: 0.2,
+        lambda_deadzone: 0.5,
+        rbf_neurons: 20,
+        rbf_width: 2.0,
+    };
+}
+
+/// What the controller adds to the network's estimate (SPEC §2 `control.feedforward`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Feedforward {
+    /// f_ff = 0: the network learns all of f_total (eq. 21), as in the paper.
+    None,
+    /// f_ff = f̂ − η̈_d + K e_v with the nominal model f̂ (current unknown to the controller).
+    Nominal,
+}
+
+/// The formation error a follower feeds its controller, native DOFs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FormationError<const N: usize> {
+    /// e_η (angles wrapped to (−π, π]).
+    pub e_eta: SVector<f64, N>,
+    /// e_v, inertial velocity error.
+    pub e_v: SVector<f64, N>,
+    /// η̈_d, the desired inertial acceleration.
+    pub eta_ddot_d: SVector<f64, N>,
+}
+
+/// One tick of control.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput<const N: usize> {
+    /// τ_k, held over the tick.
+    pub tau: SVector<f64, N>,
+    /// The sliding surface s_k.
+    pub s: SVector<f64, N>,
+    /// b̂ = G⁻¹ŴΦ, the network's compensation in actuator units (before this tick's update).
+    pub bhat: SVector<f64, N>,
+}
+
+/// RBF input scales per native DOF: e_η (10 m / 0.5 rad), e_v (2 m/s / 0.5 rad/s), ν (4, 2, 2 m/s
+/// and 0.5 rad/s). The paper's Z of absolute positions (eq. 23) leaves every Gaussian at 0.
+#[derive(Debug, Clone, Copy)]
+pub struct RbfScales<const N: usize> {
+    pub e_eta: SVector<f64, N>,
+    pub e_v: SVector<f64, N>,
+    pub nu: SVector<f64, N>,
+}
+
+impl RbfScales<3> {
+    /// A USV: [x, y, ψ] and [u, v, r].
+    pub fn usv() -> Self {
+        Self {
+            e_eta: SVector::from([10.0, 10.0, 0.5]),
+            e_v: SVector::from([2.0, 2.0, 0.5]),
+            nu: SVector::from([4.0, 2.0, 0.5]),
+        }
+    }
+}
+
+impl RbfScales<6> {
+    /// An AUV: [x, y, z, φ, θ, ψ] and [u, v, w, p, q, r].
+    pub fn auv() -> Self {
+        Self {
+            e_eta: SVector::from([10.0, 10.0, 10.0, 0.5, 0.5, 0.5]),
+            e_v: SVector::from([2.0, 2.0, 2.0, 0.5, 0.5, 0.5]),
+            nu: SVector::from([4.0, 2.0, 2.0, 0.5, 0.5, 0.5]),
+        }
+    }
+}
+
+/// The controller of one follower with N DOFs, around a nominal model `M`.
+#[derive(Debug, Clone)]
+pub struct Daftc<const N: usize, M: Dynamics<N>> {
+    nominal: M,
+    gains: ControlGains,
+    feedforward: Feedforward,
+    dt: f64,
+    scales: RbfScales<N>,
+    tau_max: Option<SVector<f64, N>>,
+    /// c_j, evenly spaced on [−1, 1]; neuron j is centred at c_j·𝟙.
+    centers: Vec<f64>,
+    /// Ŵ, N × (m + 1); column 0 belongs to the constant neuron.
+    w_hat: OMatrix<f64, Const<N>, Dyn>,
+    /// λ̂ per actuator channel.
+    lambda_hat: SVector<f64, N>,
+    /// Φ(Z), reused every tick.
+    phi: DVector<f64>,
+}
+
+impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
+    pub fn new(
+        nominal: M,
+        gains: ControlGains,
+        feedforward: Feedforward,
+        scales: RbfScales<N>,
+        tau_max: Option<SVector<f64, N>>,
+        dt: f64,
+    ) -> Self {
+        let m = gains.rbf_neurons;
+        let centers = (0..m)
+            .map(|j| {
+                if m == 1 {
+                    0.0
+                } else {
+                    -1.0 + 2.0 * j as f64 / (m - 1) as f64
+                }
+            })
+            .collect();
+        Self {
+            nominal,
+            gains,
+            feedforward,
+            dt,
+            scales,
+            tau_max,
+            centers,
+            w_hat: OMatrix::<f64, Const<N>, Dyn>::zeros(m + 1),
+            lambda_hat: SVector::repeat(1.0),
+            phi: DVector::zeros(m + 1),
+        }
+    }
+
+    pub fn lambda_hat(&self) -> &SVector<f64, N> {
+        &self.lambda_hat
+    }
+
+    pub fn w_hat_norm(&self) -> f64 {
+        self.w_hat.norm()
+    }
+
+    /// Φ(Z) with Z = [e_η/s_e, e_v/s_v, ν/s_ν], φ_j = exp(−‖Z − c_j𝟙‖²/(2b²)), plus φ_0 = 1.
+    fn basis(&mut self, err: &FormationError<N>, nu: &SVector<f64, N>) {
+        let mut zz = 0.0;
+        let mut zsum = 0.0;
+        for i in 0..N {
+            for z in [
+                err.e_eta[i] / self.scales.e_eta[i],
+                err.e_v[i] / self.scales.e_v[i],
+                nu[i] / self.scales.nu[i],
+            ] {
+                zz += z * z;
+                zsum += z;
+            }
+        }
+        let dim = (3 * N) as f64;
+        let two_b2 = 2.0 * self.gains.rbf_width * self.gains.rbf_width;
+        self.phi[0] = 1.0;
+        for (j, &c) in self.centers.iter().enumerate() {
+            // ‖Z − c𝟙‖² expanded so each neuron costs O(1).
+            let d2 = (zz - 2.0 * c * zsum + c * c * dim).max(0.0);
+            self.phi[j + 1] = (-d2 / two_b2).exp();
+        }
+    }
+
+    /// One tick: τ_k from eq. 24, then the adaptive laws. `eta`, `nu` are the vehicle's own
+    /// native state.
+    pub fn step(
+        &mut self,
+        eta: &SVector<f64, N>,
+        nu: &SVector<f64, N>,
+        err: &FormationError<N>,
+    ) -> Result<ControlOutput<N>, Singularity> {
+        let g = self.gains;
+        let j = self.nominal.kinematics(eta)?;
+        let j_inv: SMatrix<f64, N, N> = j.try_inverse().ok_or(Singularity { theta: f64::NAN })?;
+        let m_hat = *self.nominal.mass();
+
+        // Eq. 18.
+        let s = err.e_v + err.e_eta * g.k;
+
+        self.basis(err, nu);
+        let w_phi: SVector<f64, N> = &self.w_hat * &self.phi;
+
+        let f_ff = match self.feedforward {
+            Feedforward::None => SVector::zeros(),
+            Feedforward::Nominal => {
+                // f̂ = J M̂⁻¹(−C(ν)ν − D(ν)ν − g(η)) + J̇ν, ground velocity: the controller does
+                // not know the current.
+                let forces = -self.nominal.coriolis(nu)
+                    - self.nominal.damping(nu)
+                    - self.nominal.restoring(eta);
+                let f_hat = j * (self.nominal.mass_inv() * forces)
+                    + self.nominal.kinematics_rate_times(eta, nu)?;
+                f_hat - err.eta_ddot_d + err.e_v * g.k
+            }
+        };
+
+        // Eq. 24: τ = Λ̂⁻¹ G⁻¹ [−ŴΦ − f_ff − K_s s − K_r tanh(s/ε)], G⁻¹ = M̂ J⁻¹.
+        let robust = s.map(|x| (x / g.epsilon).tanh());
+        let u = -w_phi - f_ff - s * g.k_s - robust * g.k_r;
+        let mut tau = (m_hat * (j_inv * u)).component_div(&self.lambda_hat);
+        if let Some(limit) = &self.tau_max {
+            for i in 0..N {
+                tau[i] = tau[i].clamp(-limit[i], limit[i]);
+            }
+        }
+        let bhat = m_hat * (j_inv * w_phi);
+
+        // Eq. 26: Ŵ̇ = Γ_W (s Φᵀ − σ_W Ŵ).
+        let dt = self.dt;
+        self.w_hat.scale_mut(1.0 - dt * g.gamma_w * g.sigma_w);
+        self.w_hat.ger(dt * g.gamma_w, &s, &self.phi, 1.0);
+
+        // Λ̂: λ̂̇_k = γ_λ τ_k (Gᵀs)_k − γ_λ σ_λ (λ̂_k − 1) (the law that cancels the cross term of
+        // the proof), gradient gated by ‖s‖ < dead-zone, projected onto [λ_min, 1].
+        let gts = self.nominal.mass_inv() * (j.transpose() * s);
+        let learn = s.norm() < g.lambda_deadzone;
+        for i in 0..N {
+            let grad = if learn { tau[i] * gts[i] } else { 0.0 };
+            let next = self.lambda_hat[i]
+                + dt * g.gamma_lambda * (grad - g.sigma_lambda * (self.lambda_hat[i] - 1.0));
+            self.lambda_hat[i] = next.clamp(g.lambda_min, 1.0);
+        }
+
+        Ok(ControlOutput { tau, s, bhat })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_plant::Otter;
+
+    fn controller(ff: Feedforward) -> Daftc<3, Otter> {
+        Daftc::new(
+            Otter::new(),
+            ControlGains::PAPER,
+            ff,
+            RbfScales::usv(),
+            None,
+            0.01,
+        )
+    }
+
+    #[test]
+    fn zero_error_at_rest_commands_nothing_and_leaves_estimates_alone() {
+        let mut c = controller(Feedforward::Nominal);
+        let z = SVector::<f64, 3>::zeros();
+        let err = FormationError {
+            e_eta: z,
+            e_v: z,
+            eta_ddot_d: z,
+        };
+        let out = c.step(&z, &z, &err).expect("regular");
+        assert_eq!(out.tau, z);
+        assert_eq!(c.lambda_hat(), &SVector::<f64, 3>::repeat(1.0));
+        assert_eq!(c.w_hat_norm(), 0.0);
+    }
+
+    #[test]
+    fn behind_the_slot_pushes_forward_and_learns() {
+        let mut c = controller(Feedforward::None);
+        let z = SVector::<f64, 3>::zeros();
+        let err = FormationError {
+            e_eta: SVector::from([-1.0, 0.0, 0.0]),
+            e_v: z,
+            eta_ddot_d: z,
+        };
+        let out = c.step(&z, &z, &err).expect("regular");
+        // s = K e_η = −1.5; u = −K_s s − K_r tanh(s/ε) > 0 in x: forward thrust.
+        assert!(out.tau[0] > 0.0);
+        assert!(out.tau[1].abs() < 1e-9);
+        assert!(c.w_hat_norm() > 0.0);
+    }
+
+    #[test]
+    fn lambda_gradient_is_gated_by_the_dead_zone_and_projected() {
+        let mut c = controller(Feedforward::None);
+        let z = SVector::<f64, 3>::zeros();
+        // ‖s‖ = 1.5 > 0.5: only the leakage acts, which keeps λ̂ = 1.
+        let far = FormationError {
+            e_eta: SVector::from([-1.0, 0.0, 0.0]),
+            e_v: z,
+            eta_ddot_d: z,
+        };
+        c.step(&z, &z, &far).expect("regular");
+        assert_eq!(c.lambda_hat()[0], 1.0);
+        // Inside the dead-zone a lagging vehicle reads as a weak actuator: λ̂ falls, never below λ_min.
+        let near = FormationError {
+            e_eta: SVector::from([-0.2, 0.0, 0.0]),
+            e_v: z,
+            eta_ddot_d: z,
+        };
+        let mut last = 1.0;
+        for _ in 0..20000 {
+            c.step(&z, &z, &near).expect("regular");
+            assert!(c.lambda_hat()[0] <= last + 1e-15);
+            last = c.lambda_hat()[0];
+        }
+        assert!(last < 1.0);
+        assert!(last >= ControlGains::PAPER.lambda_min);
+    }
+}

@@ -1,0 +1,61 @@
+//! The leader node (id 0): a kinematic reference that broadcasts (η₀, η̇₀, η̈₀, t) every
+//! `leader.period_s` from t = 0 through the channel like any node (SPEC §2 "Leader").
+
+use shoal_channel::{Hold, LeaderEstimate, StateSample};
+
+use crate::reference::{LeaderReference, LeaderState};
+
+pub struct LeaderAgent {
+    reference: LeaderReference,
+    dt: f64,
+    period_ticks: u64,
+    seq: u64,
+}
+
+impl LeaderAgent {
+    pub fn new(reference: LeaderReference, dt: f64, period_ticks: u64) -> Self {
+        Self {
+            reference,
+            dt,
+            period_ticks: period_ticks.max(1),
+            seq: 0,
+        }
+    }
+
+    pub fn reference(&self) -> &LeaderReference {
+        &self.reference
+    }
+
+    pub fn state(&self, k: u64) -> LeaderState {
+        self.reference
+            .state(shoal_channel::time::tick_time(k, self.dt))
+    }
+
+    /// The broadcast of tick k, if one is due. The sample carries the leader's exact reference as
+    /// its own leader estimate, so relaying followers forward it unchanged.
+    pub fn step(&mut self, k: u64) -> Option<StateSample> {
+        if !k.is_multiple_of(self.period_ticks) {
+            return None;
+        }
+        let t = shoal_channel::time::tick_time(k, self.dt);
+        let s = self.reference.state(t);
+        let sample = StateSample {
+            sender: 0,
+            hold: Hold::Formation as u32,
+            seq: self.seq,
+            t_sent: t,
+            eta: s.eta,
+            eta_dot: s.eta_dot,
+            leader: LeaderEstimate {
+                t_origin: t,
+                eta: s.eta,
+                eta_dot: s.eta_dot,
+                eta_ddot: s.eta_ddot,
+                valid: 1,
+                _pad: 0,
+            },
+        };
+        self.seq += 1;
+        Some(sample)
+    }
+}

@@ -1,0 +1,489 @@
+//! The leader's kinematic reference (node 0): η₀(t), η̇₀(t), η̈₀(t) in closed form, with the heading
+//! ψ₀ taken from the path tangent, analytic and unwrapped (SPEC §2 "Leader").
+
+use std::f64::consts::FRAC_PI_2;
+
+use serde::{Deserialize, Serialize};
+use shoal_channel::Dof6;
+
+/// The leader path. Planar; the leader is a surface vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum LeaderPath {
+    /// x = x_s + speed·t, y = y_s + amplitude·sin(ω t) (paper eq. 43 with the defaults).
+    Sine {
+        speed_mps: f64,
+        amplitude_m: f64,
+        omega_radps: f64,
+        start_ned_m: [f64; 3],
+    },
+    /// Straight line from `start_ned_m` along `heading_rad` at `speed_mps`.
+    Line {
+        speed_mps: f64,
+        heading_rad: f64,
+        start_ned_m: [f64; 3],
+    },
+    /// Circle around `center_ned_m`; the polar angle phase_rad + (speed/radius)·t grows with time.
+    Circle {
+        center_ned_m: [f64; 2],
+        radius_m: f64,
+        speed_mps: f64,
+        phase_rad: f64,
+    },
+    /// Straight legs between the points joined by circular fillets of `turn_radius_m`; after the
+    /// last point the leader holds station there.
+    Waypoints {
+        points_ned_m: Vec<[f64; 2]>,
+        speed_mps: f64,
+        turn_radius_m: f64,
+    },
+}
+
+/// The leader's state at one instant, full 6-DOF layout (z, φ, θ and their rates are 0 unless
+/// the path starts below the surface).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderState {
+    pub eta: Dof6,
+    pub eta_dot: Dof6,
+    pub eta_ddot: Dof6,
+}
+
+impl LeaderState {
+    /// The leader's body velocity ν₀ = J(η₀)⁻¹η̇₀ (surge along the path, no sway).
+    pub fn body_velocity(&self) -> Dof6 {
+        let psi = self.eta[5];
+        let (s, c) = psi.sin_cos();
+        let (xd, yd) = (self.eta_dot[0], self.eta_dot[1]);
+        [
+            xd * c + yd * s,
+            -xd * s + yd * c,
+            0.0,
+            0.0,
+            0.0,
+            self.eta_dot[5],
+        ]
+    }
+}
+
+/// Position and its first three time derivatives of a planar path at one instant.
+#[derive(Debug, Clone, Copy)]
+struct Planar {
+    p: [f64; 2],
+    v: [f64; 2],
+    a: [f64; 2],
+    j: [f64; 2],
+}
+
+/// The reference, ready to evaluate at any t (precomputed legs for waypoints).
+#[derive(Debug, Clone)]
+pub struct LeaderReference {
+    path: LeaderPath,
+    z: f64,
+    legs: Vec<Leg>,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Leg {
+    Straight {
+        start: [f64; 2],
+        heading: f64,
+        length: f64,
+    },
+    /// `sign` is +1 when ψ grows along the arc (a turn to starboard), −1 otherwise.
+    Arc {
+        center: [f64; 2],
+        radius: f64,
+        heading0: f64,
+        sign: f64,
+        length: f64,
+    },
+}
+
+impl Leg {
+    fn length(&self) -> f64 {
+        match *self {
+            Leg::Straight { length, .. } | Leg::Arc { length, .. } => length,
+        }
+    }
+}
+
+/// Wrap an angle to (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let mut w = a.rem_euclid(TAU);
+    if w > PI {
+        w -= TAU;
+    }
+    w
+}
+
+impl LeaderReference {
+    pub fn new(path: LeaderPath) -> Self {
+        let (z, legs) = match &path {
+            LeaderPath::Sine { start_ned_m, .. } | LeaderPath::Line { start_ned_m, .. } => {
+                (start_ned_m[2], Vec::new())
+            }
+            LeaderPath::Circle { .. } => (0.0, Vec::new()),
+            LeaderPath::Waypoints {
+                points_ned_m,
+                turn_radius_m,
+                ..
+            } => (0.0, waypoint_legs(points_ned_m, *turn_radius_m)),
+        };
+        Self { path, z, legs }
+    }
+
+    pub fn path(&self) -> &LeaderPath {
+        &self.path
+    }
+
+    /// η₀, η̇₀, η̈₀ at time t.
+    pub fn state(&self, t: f64) -> LeaderState {
+        let (pl, psi, psi_dot, psi_ddot) = match self.path {
+            LeaderPath::Sine {
+                speed_mps,
+                amplitude_m,
+                omega_radps,
+                start_ned_m,
+            } => {
+                let (s, c) = (omega_radps * t).sin_cos();
+                let w = omega_radps;
+                let pl = Planar {
+                    p: [
+                        start_ned_m[0] + speed_mps * t,
+                        start_ned_m[1] + amplitude_m * s,
+                    ],
+                    v: [speed_mps, amplitude_m * w * c],
+                    a: [0.0, -amplitude_m * w * w * s],
+                    j: [0.0, -amplitude_m * w * w * w * c],
+                };
+                let (psi, psi_dot, psi_ddot) = tangent_heading(&pl);
+                (pl, psi, psi_dot, psi_ddot)
+            }
+            LeaderPath::Line {
+                speed_mps,
+                heading_rad,
+                start_ned_m,
+            } => {
+                let (s, c) = heading_rad.sin_cos();
+                let pl = Planar {
+                    p: [
+                        start_ned_m[0] + speed_mps * t * c,
+                        start_ned_m[1] + speed_mps * t * s,
+                    ],
+                    v: [speed_mps * c, speed_mps * s],
+                    a: [0.0; 2],
+                    j: [0.0; 2],
+                };
+                (pl, heading_rad, 0.0, 0.0)
+            }
+            LeaderPath::Circle {
+                center_ned_m,
+                radius_m,
+                speed_mps,
+                phase_rad,
+            } => {
+                let w = speed_mps / radius_m;
+                let ang = phase_rad + w * t;
+                let (s, c) = ang.sin_cos();
+                let pl = Planar {
+                    p: [
+                        center_ned_m[0] + radius_m * c,
+                        center_ned_m[1] + radius_m * s,
+                    ],
+                    v: [-speed_mps * s, speed_mps * c],
+                    a: [-speed_mps * w * c, -speed_mps * w * s],
+                    j: [speed_mps * w * w * s, -speed_mps * w * w * c],
+                };
+                // Unwrapped by construction: the tangent of a circle traversed with growing polar
+                // angle points π/2 ahead of the radius.
+                (pl, ang + FRAC_PI_2, w, 0.0)
+            }
+            LeaderPath::Waypoints {
+                ref points_ned_m,
+                speed_mps,
+                ..
+            } => self.waypoint_state(points_ned_m, speed_mps, t),
+        };
+        LeaderState {
+            eta: [pl.p[0], pl.p[1], self.z, 0.0, 0.0, psi],
+            eta_dot: [pl.v[0], pl.v[1], 0.0, 0.0, 0.0, psi_dot],
+            eta_ddot: [pl.a[0], pl.a[1], 0.0, 0.0, 0.0, psi_ddot],
+        }
+    }
+
+    fn waypoint_state(&self, points: &[[f64; 2]], speed: f64, t: f64) -> (Planar, f64, f64, f64) {
+        let still = |p: [f64; 2], psi: f64| {
+            (
+                Planar {
+                    p,
+                    v: [0.0; 2],
+                    a: [0.0; 2],
+                    j: [0.0; 2],
+                },
+                psi,
+                0.0,
+                0.0,
+            )
+        };
+        let Some(first) = points.first() else {
+            return still([0.0; 2], 0.0);
+        };
+        let Some(first_leg) = self.legs.first() else {
+            return still(*first, 0.0);
+        };
+        let mut s = speed * t.max(0.0);
+        for leg in &self.legs {
+            if s <= leg.length() {
+                return leg_state(leg, s, speed);
+            }
+            s -= leg.length();
+        }
+        // Past the last point: station keeping with the final heading.
+        let last = self.legs.last().unwrap_or(first_leg);
+        let (end, psi, _, _) = leg_state(last, last.length(), speed);
+        still(end.p, psi)
+    }
+}
+
+fn leg_state(leg: &Leg, s: f64, speed: f64) -> (Planar, f64, f64, f64) {
+    match *leg {
+        Leg::Straight { start, heading, .. } => {
+            let (sn, cs) = heading.sin_cos();
+            let pl = Planar {
+                p: [start[0] + s * cs, start[1] + s * sn],
+                v: [speed * cs, speed * sn],
+                a: [0.0; 2],
+                j: [0.0; 2],
+            };
+            (pl, heading, 0.0, 0.0)
+        }
+        Leg::Arc {
+            center,
+            radius,
+            heading0,
+            sign,
+            ..
+        } => {
+            let psi = heading0 + sign * s / radius;
+            let psi_dot = sign * speed / radius;
+            let (sn, cs) = psi.sin_cos();
+            // p(ψ) = C + sign·R·[sin ψ, −cos ψ]: the centre sits on the side the vehicle turns to.
+            let p = [
+                center[0] + sign * radius * sn,
+                center[1] - sign * radius * cs,
+            ];
+            let v = [speed * cs, speed * sn];
+            let a = [-speed * psi_dot * sn, speed * psi_dot * cs];
+            let j = [
+                -speed * psi_dot * psi_dot * cs,
+                -speed * psi_dot * psi_dot * sn,
+            ];
+            (Planar { p, v, a, j }, psi, psi_dot, 0.0)
+        }
+    }
+}
+
+/// ψ = atan2(ẏ, ẋ) and its two derivatives for a path with ẋ > 0 (atan2 stays continuous there).
+fn tangent_heading(pl: &Planar) -> (f64, f64, f64) {
+    let [xd, yd] = pl.v;
+    let [xdd, ydd] = pl.a;
+    let [xddd, yddd] = pl.j;
+    let num = xd * ydd - yd * xdd;
+    let den = xd * xd + yd * yd;
+    let psi_dot = num / den;
+    let num_dot = xd * yddd - yd * xddd;
+    let den_dot = 2.0 * (xd * xdd + yd * ydd);
+    let psi_ddot = (num_dot * den - num * den_dot) / (den * den);
+    (yd.atan2(xd), psi_dot, psi_ddot)
+}
+
+/// Straight legs joined by tangent circular fillets. A fillet is shrunk where the legs are too
+/// short for `turn_radius` (it may use at most half of an inner leg); headings are unwrapped by
+/// accumulating the signed turn at every corner.
+fn waypoint_legs(points: &[[f64; 2]], turn_radius: f64) -> Vec<Leg> {
+    let pts: Vec<[f64; 2]> = points.to_vec();
+    let n = pts.len();
+    if n < 2 {
+        return Vec::new();
+    }
+    let seg = |i: usize| -> ([f64; 2], f64) {
+        let d = [pts[i + 1][0] - pts[i][0], pts[i + 1][1] - pts[i][1]];
+        let len = d[0].hypot(d[1]);
+        (d, len)
+    };
+    // Unwrapped heading of every leg.
+    let mut headings = Vec::with_capacity(n - 1);
+    for i in 0..n - 1 {
+        let (d, _) = seg(i);
+        let raw = d[1].atan2(d[0]);
+        let h = match headings.last() {
+            None => raw,
+            Some(&prev) => prev + wrap_angle(raw - prev),
+        };
+        headings.push(h);
+    }
+    // Tangent length at every interior corner.
+    let mut tangent = vec![0.0; n];
+    let mut radius = vec![0.0; n];
+    for i in 1..n - 1 {
+        let turn = headings[i] - headings[i - 1];
+        let half_tan = (turn.abs() / 2.0).tan();
+        if half_tan <= 1e-12 {
+            continue;
+        }
+        let (_, len_in) = seg(i - 1);
+        let (_, len_out) = seg(i);
+        let avail_in = if i == 1 { len_in } else { len_in / 2.0 };
+        let avail_out = if i == n - 2 { len_out } else { len_out / 2.0 };
+        let r = turn_radius
+            .min(avail_in / half_tan)
+            .min(avail_out / half_tan);
+        radius[i] = r;
+        tangent[i] = r * half_tan;
+    }
+    let mut legs = Vec::new();
+    for i in 0..n - 1 {
+        let (d, len) = seg(i);
+        if len <= 0.0 {
+            continue;
+        }
+        let u = [d[0] / len, d[1] / len];
+        let start = [pts[i][0] + u[0] * tangent[i], pts[i][1] + u[1] * tangent[i]];
+        let straight = len - tangent[i] - tangent[i + 1];
+        legs.push(Leg::Straight {
+            start,
+            heading: headings[i],
+            length: straight.max(0.0),
+        });
+        if i + 1 < n - 1 && radius[i + 1] > 0.0 {
+            let turn = headings[i + 1] - headings[i];
+            let sign = turn.signum();
+            let r = radius[i + 1];
+            let t1 = [
+                pts[i + 1][0] - u[0] * tangent[i + 1],
+                pts[i + 1][1] - u[1] * tangent[i + 1],
+            ];
+            let (sn, cs) = headings[i].sin_cos();
+            // Centre is a quarter turn from the heading, on the turning side.
+            let center = [t1[0] - sign * r * sn, t1[1] + sign * r * cs];
+            legs.push(Leg::Arc {
+                center,
+                radius: r,
+                heading0: headings[i],
+                sign,
+                length: r * turn.abs(),
+            });
+        }
+    }
+    legs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn finite_diff_check(r: &LeaderReference, t0: f64, t1: f64) {
+        let h = 1e-5;
+        let mut t = t0;
+        while t < t1 {
+            let s = r.state(t);
+            let a = r.state(t - h);
+            let b = r.state(t + h);
+            for i in [0, 1, 5] {
+                let d = (b.eta[i] - a.eta[i]) / (2.0 * h);
+                let dd = (b.eta_dot[i] - a.eta_dot[i]) / (2.0 * h);
+                assert!(
+                    (d - s.eta_dot[i]).abs() < 1e-5,
+                    "t={t} i={i} d={d} vs {}",
+                    s.eta_dot[i]
+                );
+                assert!(
+                    (dd - s.eta_ddot[i]).abs() < 1e-4,
+                    "t={t} i={i} dd={dd} vs {}",
+                    s.eta_ddot[i]
+                );
+            }
+            t += 0.37;
+        }
+    }
+
+    #[test]
+    fn sine_matches_paper_eq_43_and_its_derivatives() {
+        let r = LeaderReference::new(LeaderPath::Sine {
+            speed_mps: 3.0,
+            amplitude_m: 20.0,
+            omega_radps: 0.1,
+            start_ned_m: [0.0; 3],
+        });
+        let s = r.state(10.0);
+        assert!((s.eta[0] - 30.0).abs() < 1e-12);
+        assert!((s.eta[1] - 20.0 * 1.0f64.sin()).abs() < 1e-12);
+        assert!((s.eta[5] - (2.0 * 1.0f64.cos()).atan2(3.0)).abs() < 1e-12);
+        finite_diff_check(&r, 0.1, 200.0);
+        let nu = s.body_velocity();
+        assert!((nu[0] - (9.0 + 4.0 * 1.0f64.cos().powi(2)).sqrt()).abs() < 1e-12);
+        assert!(nu[1].abs() < 1e-12);
+    }
+
+    #[test]
+    fn circle_starts_at_origin_heading_north_and_heading_is_unwrapped() {
+        let r = LeaderReference::new(LeaderPath::Circle {
+            center_ned_m: [0.0, 50.0],
+            radius_m: 50.0,
+            speed_mps: 2.0,
+            phase_rad: -FRAC_PI_2,
+        });
+        let s = r.state(0.0);
+        assert!(s.eta[0].abs() < 1e-12 && s.eta[1].abs() < 1e-12);
+        assert!(s.eta[5].abs() < 1e-12);
+        assert!(s.eta_dot[0] > 1.99 && s.eta_dot[1].abs() < 1e-12);
+        let lap = 2.0 * std::f64::consts::PI * 50.0 / 2.0;
+        let later = r.state(2.0 * lap);
+        assert!((later.eta[5] - 4.0 * std::f64::consts::PI).abs() < 1e-9);
+        finite_diff_check(&r, 0.1, 300.0);
+    }
+
+    #[test]
+    fn waypoints_are_continuous_and_hold_station_at_the_end() {
+        let pts = vec![[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]];
+        let r = LeaderReference::new(LeaderPath::Waypoints {
+            points_ned_m: pts,
+            speed_mps: 2.0,
+            turn_radius_m: 20.0,
+        });
+        let mut prev = r.state(0.0);
+        assert!(prev.eta[0].abs() < 1e-12 && prev.eta[1].abs() < 1e-12);
+        let mut t = 0.01;
+        while t < 200.0 {
+            let s = r.state(t);
+            let dp = (s.eta[0] - prev.eta[0]).hypot(s.eta[1] - prev.eta[1]);
+            assert!(dp < 2.0 * 0.01 + 1e-9, "jump at t={t}: {dp}");
+            assert!(
+                (s.eta[5] - prev.eta[5]).abs() < 0.01 * 2.0 / 20.0 + 1e-9,
+                "heading jump at t={t}"
+            );
+            let speed = s.eta_dot[0].hypot(s.eta_dot[1]);
+            assert!((speed - 2.0).abs() < 1e-9 || speed == 0.0);
+            prev = s;
+            t += 0.01;
+        }
+        // North, then east, then south: two right turns of π/2 add up to ψ = π.
+        let end = r.state(1000.0);
+        assert!((end.eta[0]).abs() < 1e-9 && (end.eta[1] - 100.0).abs() < 1e-9);
+        assert_eq!(end.eta_dot, [0.0; 6]);
+        assert!(
+            (end.eta[5] - std::f64::consts::PI).abs() < 1e-9,
+            "final heading {}",
+            end.eta[5]
+        );
+    }
+
+    #[test]
+    fn wrap_angle_range() {
+        use std::f64::consts::PI;
+        assert_eq!(wrap_angle(PI), PI);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
+        assert!((wrap_angle(0.1) - 0.1).abs() < 1e-15);
+    }
+}
