@@ -280,7 +280,7 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
                 full,
                 &eta_full,
                 &eta_dot_full,
-                &reconstruct(last, t),
+                &reconstruct(last, t, &self.heard.leader),
             ),
         };
         let decision = self.trigger.step(k, xi_sq, s_norm * s_norm);
@@ -347,7 +347,7 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
                         continue;
                     }
                     // (η_i − δ_i) − (η̂_j − δ_j), in the receiver's own DOFs.
-                    let r = reconstruct(sample, t);
+                    let r = reconstruct(sample, t, &heard.leader);
                     let delta_j = self.offsets.get(j).copied().unwrap_or([0.0; 3]);
                     for (i, &f) in full.iter().enumerate() {
                         if is_angle(f) {
