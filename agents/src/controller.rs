@@ -199,16 +199,16 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
     }
 
     /// One tick: τ_k from eq. 24, then the adaptive laws. `eta`, `nu` are the vehicle's own
-    /// native state.
+    /// native state, `j` = J(η) and `j_inv` its inverse (the caller has them already).
     pub fn step(
         &mut self,
         eta: &SVector<f64, N>,
         nu: &SVector<f64, N>,
+        j: &SMatrix<f64, N, N>,
+        j_inv: &SMatrix<f64, N, N>,
         err: &FormationError<N>,
     ) -> Result<ControlOutput<N>, Singularity> {
         let g = self.gains;
-        let j = self.nominal.kinematics(eta)?;
-        let j_inv: SMatrix<f64, N, N> = j.try_inverse().ok_or(Singularity { theta: f64::NAN })?;
         let m_hat = *self.nominal.mass();
 
         // Eq. 18.
@@ -265,7 +265,7 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shoal_plant::Otter;
+    use shoal_plant::{Dynamics, Otter};
 
     fn controller(ff: Feedforward) -> Daftc<3, Otter> {
         Daftc::new(
@@ -278,6 +278,17 @@ mod tests {
         )
     }
 
+    fn step(
+        c: &mut Daftc<3, Otter>,
+        eta: &SVector<f64, 3>,
+        nu: &SVector<f64, 3>,
+        err: &FormationError<3>,
+    ) -> ControlOutput<3> {
+        let j = Otter::new().kinematics(eta).expect("regular");
+        let ji = Otter::new().kinematics_inverse(eta).expect("regular");
+        c.step(eta, nu, &j, &ji, err).expect("regular")
+    }
+
     #[test]
     fn zero_error_at_rest_commands_nothing_and_leaves_estimates_alone() {
         let mut c = controller(Feedforward::Nominal);
@@ -287,7 +298,7 @@ mod tests {
             e_v: z,
             eta_ddot_d: z,
         };
-        let out = c.step(&z, &z, &err).expect("regular");
+        let out = step(&mut c, &z, &z, &err);
         assert_eq!(out.tau, z);
         assert_eq!(c.lambda_hat(), &SVector::<f64, 3>::repeat(1.0));
         assert_eq!(c.w_hat_norm(), 0.0);
@@ -302,7 +313,7 @@ mod tests {
             e_v: z,
             eta_ddot_d: z,
         };
-        let out = c.step(&z, &z, &err).expect("regular");
+        let out = step(&mut c, &z, &z, &err);
         // s = K e_η = −1.5; u = −K_s s − K_r tanh(s/ε) > 0 in x: forward thrust.
         assert!(out.tau[0] > 0.0);
         assert!(out.tau[1].abs() < 1e-9);
@@ -319,7 +330,7 @@ mod tests {
             e_v: z,
             eta_ddot_d: z,
         };
-        c.step(&z, &z, &far).expect("regular");
+        step(&mut c, &z, &z, &far);
         assert_eq!(c.lambda_hat()[0], 1.0);
         // Inside the dead-zone a lagging vehicle reads as a weak actuator: λ̂ falls, never below λ_min.
         let near = FormationError {
@@ -329,7 +340,7 @@ mod tests {
         };
         let mut last = 1.0;
         for _ in 0..20000 {
-            c.step(&z, &z, &near).expect("regular");
+            step(&mut c, &z, &z, &near);
             assert!(c.lambda_hat()[0] <= last + 1e-15);
             last = c.lambda_hat()[0];
         }

@@ -238,10 +238,9 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
 
         let eta_n: SVector<f64, N> = vec_of(eta);
         let nu_n: SVector<f64, N> = vec_of(nu);
-        let j = self
-            .hull
-            .kinematics(&eta_n)
-            .map_err(|_| AgentError::Singularity { vehicle: id, t })?;
+        let singular = |_| AgentError::Singularity { vehicle: id, t };
+        let j = self.hull.kinematics(&eta_n).map_err(singular)?;
+        let j_inv = self.hull.kinematics_inverse(&eta_n).map_err(singular)?;
         let eta_dot_n = j * nu_n;
 
         let full = full_index(N);
@@ -258,8 +257,8 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
             Some(err) => {
                 let out = self
                     .controller
-                    .step(&eta_n, &nu_n, &err)
-                    .map_err(|_| AgentError::Singularity { vehicle: id, t })?;
+                    .step(&eta_n, &nu_n, &j, &j_inv, &err)
+                    .map_err(singular)?;
                 (
                     native_of(&out.tau),
                     out.s.norm(),

@@ -54,6 +54,8 @@ pub trait Dynamics<const N: usize> {
     fn restoring(&self, eta: &SVector<f64, N>) -> SVector<f64, N>;
     /// J(η) (§3 Kinematics).
     fn kinematics(&self, eta: &SVector<f64, N>) -> Result<SMatrix<f64, N, N>, Singularity>;
+    /// J(η)⁻¹ in closed form (the controller needs it every tick: G⁻¹ = M̂ J⁻¹).
+    fn kinematics_inverse(&self, eta: &SVector<f64, N>) -> Result<SMatrix<f64, N, N>, Singularity>;
     /// J̇(η, ν) ν along the motion η̇ = J(η) ν, analytic.
     fn kinematics_rate_times(
         &self,
@@ -406,6 +408,12 @@ impl Dynamics<3> for Otter {
         Ok(Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0))
     }
 
+    /// J is a rotation about z: J⁻¹ = Jᵀ.
+    fn kinematics_inverse(&self, eta: &Vector3<f64>) -> Result<Matrix3<f64>, Singularity> {
+        let (s, c) = eta[2].sin_cos();
+        Ok(Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0))
+    }
+
     /// J̇ν = R(ψ) S(r) [u, v]: [−r(u sψ + v cψ), r(u cψ − v sψ), 0].
     fn kinematics_rate_times(
         &self,
@@ -705,6 +713,34 @@ impl Dynamics<6> for Remus100 {
         let mut j = Matrix6::zeros();
         j.fixed_view_mut::<3, 3>(0, 0).copy_from(&att.rotation());
         j.fixed_view_mut::<3, 3>(3, 3).copy_from(&att.euler_rate());
+        Ok(j)
+    }
+
+    /// J⁻¹ = blkdiag(Rᵀ, T⁻¹) with T⁻¹ = [[1, 0, −sθ], [0, cφ, cθ sφ], [0, −sφ, cθ cφ]].
+    fn kinematics_inverse(&self, eta: &Vector6<f64>) -> Result<Matrix6<f64>, Singularity> {
+        let att = Attitude::of_eta6(eta);
+        att.check()?;
+        let Attitude {
+            sphi,
+            cphi,
+            sth,
+            cth,
+            ..
+        } = att;
+        let mut j = Matrix6::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&att.rotation().transpose());
+        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&Matrix3::new(
+            1.0,
+            0.0,
+            -sth, //
+            0.0,
+            cphi,
+            cth * sphi, //
+            0.0,
+            -sphi,
+            cth * cphi,
+        ));
         Ok(j)
     }
 

@@ -668,3 +668,32 @@ fn auv_energy_with_restoring_is_conserved_without_damping() {
     assert!(coarse < 3e-8, "drift {coarse:e}");
     assert!(coarse / fine > 20.0, "drift ratio {}", coarse / fine);
 }
+
+#[test]
+fn closed_form_kinematics_inverse_inverts_j() {
+    use shoal_plant::{Dynamics, Otter, Remus100};
+    let otter = Otter::new();
+    for psi in [-3.0, -0.4, 0.0, 1.1, 7.5] {
+        let eta = nalgebra::Vector3::new(3.0, -2.0, psi);
+        let j = otter.kinematics(&eta).expect("regular");
+        let ji = otter.kinematics_inverse(&eta).expect("regular");
+        assert!((j * ji - nalgebra::Matrix3::identity()).norm() < 1e-14);
+    }
+    let auv = Remus100::new(1.0);
+    for (phi, theta, psi) in [
+        (0.0, 0.0, 0.0),
+        (0.3, -0.2, 2.0),
+        (-1.0, 1.2, -4.0),
+        (2.5, 0.05, 0.7),
+    ] {
+        let eta = nalgebra::Vector6::new(1.0, 2.0, 3.0, phi, theta, psi);
+        let j = auv.kinematics(&eta).expect("regular");
+        let ji = auv.kinematics_inverse(&eta).expect("regular");
+        assert!(
+            (j * ji - nalgebra::Matrix6::identity()).norm() < 1e-12,
+            "φ={phi} θ={theta}"
+        );
+    }
+    let singular = nalgebra::Vector6::new(0.0, 0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0);
+    assert!(auv.kinematics_inverse(&singular).is_err());
+}
