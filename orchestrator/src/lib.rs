@@ -1,2 +1,12 @@
-//! `shoal-orchestrator` owns the `shoal` command: scenario schema and validation, the lockstep
-//! clock, the inline engine, process supervision, recording, metrics and reports.
+//! `shoal-orchestrator` owns the `shoal` command: scenario schema and validation, the run plan
+//! that configures every core, the lockstep clock, the inline engine, process supervision,
+//! recording, metrics and reports.
+
+pub mod inline;
+pub mod metrics;
+pub mod plan;
+pub mod record;
+pub mod roster;
+pub mod run;
+pub mod scenario;
+pub mod summary;

@@ -1,1 +1,166 @@
-fn main() {}
+//! The `shoal` command line (SPEC §6). Every error is one line on stderr; exit codes: 0 ok,
+//! 2 invalid input (nothing started), 3 runtime failure, 130 SIGINT, 143 SIGTERM.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use shoal_orchestrator::run::{self, EngineKind, RunEnd, RunRequest, Stop};
+use shoal_orchestrator::scenario::Scenario;
+
+#[derive(Parser)]
+#[command(
+    name = "shoal",
+    version,
+    about = "Multi-process USV-AUV swarm simulator: DAFTC formation control over iceoryx2"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario (the embedded paper scenario if none is given).
+    Run {
+        /// Scenario TOML file.
+        scenario: Option<PathBuf>,
+        #[arg(long, value_enum, default_value_t = EngineKind::Inline)]
+        engine: EngineKind,
+        /// Replace the scenario's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Shorten (or lengthen) the run to S seconds; the metrics window is clipped.
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+        /// Merge a file of [[fault]] entries into the scenario.
+        #[arg(long, value_name = "FILE")]
+        faults: Option<PathBuf>,
+        /// Run folder (created, or an existing empty folder).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Write into a non-empty --out folder.
+        #[arg(long)]
+        force: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Validate a scenario and print its resolved summary.
+    Check {
+        /// Scenario TOML file.
+        scenario: PathBuf,
+    },
+}
+
+/// One-line error, exit 2: bad input, nothing started.
+fn invalid(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(2)
+}
+
+fn load(path: Option<&PathBuf>) -> Result<Scenario, ExitCode> {
+    match path {
+        Some(p) => Scenario::load(p).map_err(invalid),
+        None => Scenario::paper().map_err(invalid),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            // Help and version are not errors; clap's usage errors exit 2 like any bad input.
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match cli.command {
+        Command::Check { scenario } => match Scenario::load(&scenario) {
+            Ok(sc) => {
+                println!("{}", sc.summary());
+                println!("ok: {} is valid", scenario.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => invalid(e),
+        },
+        Command::Run {
+            scenario,
+            engine,
+            seed,
+            duration,
+            faults,
+            out,
+            force,
+            quiet,
+        } => {
+            let mut sc = match load(scenario.as_ref()) {
+                Ok(s) => s,
+                Err(code) => return code,
+            };
+            if let Some(f) = &faults
+                && let Err(e) = sc.merge_faults_file(f)
+            {
+                return invalid(e);
+            }
+            if let Some(s) = seed
+                && let Err(e) = sc.set_seed(s)
+            {
+                return invalid(e);
+            }
+            let mut notes = Vec::new();
+            if let Some(d) = duration {
+                match sc.clip_duration(d) {
+                    Ok(n) => notes = n,
+                    Err(e) => return invalid(e),
+                }
+            }
+            let req = RunRequest {
+                scenario: sc,
+                engine,
+                out,
+                force,
+                quiet,
+                notes,
+            };
+            run_command(req)
+        }
+    }
+}
+
+fn run_command(req: RunRequest) -> ExitCode {
+    let run_id = run::new_run_id();
+    let dir = match run::prepare_dir(req.out.as_deref(), req.force, &req.scenario.name, &run_id) {
+        Ok(d) => d,
+        Err(e) => return invalid(e),
+    };
+    let stop = match Stop::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(3);
+        }
+    };
+    println!("run {run_id}");
+    for n in &req.notes {
+        println!("note: {n}");
+    }
+    match run::execute(&req, &dir, &run_id, &stop) {
+        Ok(RunEnd::Done(m)) => {
+            run::print_summary(&m, &dir);
+            ExitCode::SUCCESS
+        }
+        Ok(RunEnd::Signalled(code)) => {
+            eprintln!(
+                "error: interrupted; the recording in {} is complete up to the last tick",
+                dir.display()
+            );
+            ExitCode::from(code as u8)
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(3)
+        }
+    }
+}

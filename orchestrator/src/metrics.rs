@@ -1,0 +1,137 @@
+//! `metrics.json` (SPEC §5): the Table-2 figures of every follower, the fault figures and the
+//! communication counters, plus the trace digest that makes two runs comparable bit for bit.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Hardware {
+    pub cpu: String,
+    pub cores: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FollowerMetrics {
+    pub id: u32,
+    pub name: String,
+    pub kind: String,
+    /// Over the metrics window, of the true error ‖p_i − p₀ − h_i‖.
+    pub rmse_m: Option<f64>,
+    pub mae_m: Option<f64>,
+    pub max_error_m: Option<f64>,
+    /// Over the whole run, t = 0 included.
+    pub triggers: u64,
+    /// duration / triggers (the paper's definition).
+    pub mean_trigger_interval_s: Option<f64>,
+    pub min_trigger_interval_s: Option<f64>,
+    /// Copies of this follower's samples lost on the way.
+    pub samples_lost: u64,
+    pub lambda_hat_final: Vec<f64>,
+    pub bhat_final: Vec<f64>,
+    /// max |τ| per channel over the run.
+    pub tau_peak: Vec<f64>,
+    pub crashed_at_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultMetrics {
+    pub at_s: f64,
+    pub until_s: Option<f64>,
+    /// The vehicle id, for actuator and agent faults.
+    pub target: Option<u32>,
+    /// `from->to` or a class, for link faults.
+    pub link: Option<String>,
+    pub kind: String,
+    pub channel: Option<String>,
+    pub value: Option<f64>,
+    /// max true error of the target in [at, at + 50 s].
+    pub peak_error_m: Option<f64>,
+    /// mean b̂ of the channel over [at + 40, at + 50] minus over [at − 10, at].
+    pub bhat_shift: Option<f64>,
+    /// λ̂ of the channel at the last tick the fault is active.
+    pub lambda_hat_after: Option<f64>,
+    /// First time after `at` from which the target's error stays below 1.5× its RMSE over
+    /// [at − 50, at] for 10 s, minus `at`.
+    pub recovery_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Communication {
+    pub follower_triggers: u64,
+    pub leader_samples_sent: u64,
+    pub deliveries: u64,
+    pub lost: u64,
+    pub periodic_baseline: u64,
+    pub reduction: Option<f64>,
+    pub topology_switches: u64,
+    pub topology_redraws: u64,
+    pub assumption1_violations: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    pub schema: u32,
+    pub run_id: String,
+    pub shoal_version: String,
+    pub git: String,
+    pub hardware: Hardware,
+    pub scenario: String,
+    pub engine: String,
+    pub seed: u64,
+    pub dt_s: f64,
+    pub duration_s: f64,
+    pub ticks: u64,
+    pub wall_s: f64,
+    pub startup_s: f64,
+    pub window_s: [f64; 2],
+    pub followers: Vec<FollowerMetrics>,
+    pub faults: Vec<FaultMetrics>,
+    pub communication: Communication,
+    pub trace_digest: String,
+}
+
+/// Running sums of an error signal over a window.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ErrorStats {
+    pub n: u64,
+    pub sum: f64,
+    pub sum_sq: f64,
+    pub max: f64,
+}
+
+impl ErrorStats {
+    pub fn add(&mut self, e: f64) {
+        self.n += 1;
+        self.sum += e;
+        self.sum_sq += e * e;
+        self.max = self.max.max(e);
+    }
+
+    pub fn rmse(&self) -> Option<f64> {
+        (self.n > 0).then(|| (self.sum_sq / self.n as f64).sqrt())
+    }
+
+    pub fn mae(&self) -> Option<f64> {
+        (self.n > 0).then(|| self.sum / self.n as f64)
+    }
+
+    pub fn max(&self) -> Option<f64> {
+        (self.n > 0).then_some(self.max)
+    }
+}
+
+/// Machine description for metrics and benchmarks.
+pub fn hardware() -> Hardware {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    Hardware { cpu, cores }
+}

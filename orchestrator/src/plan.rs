@@ -1,0 +1,366 @@
+//! A run plan: the scenario turned into the configuration of every core, initial states drawn.
+//! Both engines build their cores from the same plan, and the process engine hands it to its
+//! children over the control plane (bincode), so no child re-parses a file or redraws a state.
+
+use serde::{Deserialize, Serialize};
+use shoal_agents::{
+    Agent, ControlGains, Feedforward, Follower, FollowerConfig, Hull, LeaderAgent, LeaderPath,
+    LeaderReference, OpenLoopAgent, ReferenceMode, TriggerRule,
+};
+use shoal_channel::rng::{Purpose, stream, uniform};
+use shoal_channel::time::{first_tick_at_or_after, period_ticks, tick_count};
+use shoal_channel::{ChannelConfig, ChannelNode, Dof6, FaultSchedule, Hold, Medium};
+use shoal_plant::{ModelKind, PlantConfig, PlantVehicle};
+
+use crate::roster::{Node, Role, Roster};
+use crate::scenario::{self, Scenario, SpreadAround, Start, Trajectory, TriggerKind, VehicleKind};
+
+/// What one node's agent is built from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum AgentPlan {
+    Leader {
+        path: LeaderPath,
+        dt: f64,
+        period_ticks: u64,
+    },
+    Follower(Box<FollowerConfig>),
+    OpenLoop {
+        id: u32,
+        schedule: Vec<(u64, Dof6)>,
+    },
+}
+
+impl AgentPlan {
+    pub fn id(&self) -> u32 {
+        match self {
+            AgentPlan::Leader { .. } => 0,
+            AgentPlan::Follower(f) => f.id,
+            AgentPlan::OpenLoop { id, .. } => *id,
+        }
+    }
+
+    /// A fresh agent (also what `agent_restart` starts).
+    pub fn build(&self) -> Agent {
+        match self {
+            AgentPlan::Leader {
+                path,
+                dt,
+                period_ticks,
+            } => Agent::Leader(LeaderAgent::new(
+                LeaderReference::new(path.clone()),
+                *dt,
+                *period_ticks,
+            )),
+            AgentPlan::Follower(cfg) => Agent::Follower(Box::new(Follower::new((**cfg).clone()))),
+            AgentPlan::OpenLoop { schedule, .. } => {
+                Agent::OpenLoop(OpenLoopAgent::new(schedule.clone()))
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunPlan {
+    pub name: String,
+    pub seed: u64,
+    pub dt: f64,
+    pub duration_s: f64,
+    /// K.
+    pub ticks: u64,
+    pub record_every: u64,
+    pub window_s: [f64; 2],
+    pub roster: Roster,
+    pub leader_path: LeaderPath,
+    pub leader_period_s: f64,
+    pub plant: PlantConfig,
+    pub channel: ChannelConfig,
+    /// One per node in id order, the leader first.
+    pub agents: Vec<AgentPlan>,
+    pub schedule: FaultSchedule,
+}
+
+fn leader_path(t: &Trajectory) -> LeaderPath {
+    match t.clone() {
+        Trajectory::Sine {
+            speed_mps,
+            amplitude_m,
+            omega_radps,
+            start_ned_m,
+        } => LeaderPath::Sine {
+            speed_mps,
+            amplitude_m,
+            omega_radps,
+            start_ned_m,
+        },
+        Trajectory::Line {
+            speed_mps,
+            heading_rad,
+            start_ned_m,
+        } => LeaderPath::Line {
+            speed_mps,
+            heading_rad,
+            start_ned_m,
+        },
+        Trajectory::Circle {
+            center_ned_m,
+            radius_m,
+            speed_mps,
+            phase_rad,
+        } => LeaderPath::Circle {
+            center_ned_m,
+            radius_m,
+            speed_mps,
+            phase_rad,
+        },
+        Trajectory::Waypoints {
+            points_ned_m,
+            speed_mps,
+            turn_radius_m,
+        } => LeaderPath::Waypoints {
+            points_ned_m,
+            speed_mps,
+            turn_radius_m,
+        },
+    }
+}
+
+/// The initial native η and ν of a vehicle (SPEC §2 "Initial states"): a uniform draw in a cube
+/// of half-width spread_m around the slot (or the leader), an AUV at least 1 m deep, heading
+/// ψ₀(0) ± 0.2 rad, linear velocity ±0.5 m/s per axis, no rotation, level.
+fn initial_state(
+    seed: u64,
+    v: &scenario::Vehicle,
+    leader0: &shoal_agents::LeaderState,
+) -> (Dof6, Dof6) {
+    match &v.start {
+        Start::Exact { pose, velocity } => {
+            let mut eta = [0.0; 6];
+            let mut nu = [0.0; 6];
+            eta[..pose.len()].copy_from_slice(pose);
+            nu[..velocity.len()].copy_from_slice(velocity);
+            (eta, nu)
+        }
+        Start::Spread { spread_m, around } => {
+            let h = match around {
+                SpreadAround::Slot => v.offset_ned_m.unwrap_or([0.0; 3]),
+                SpreadAround::Leader => [0.0; 3],
+            };
+            let centre = [
+                leader0.eta[0] + h[0],
+                leader0.eta[1] + h[1],
+                leader0.eta[2] + h[2],
+            ];
+            let mut rng = stream(seed, Purpose::InitialState { vehicle: v.id });
+            let s = *spread_m;
+            let x = centre[0] + uniform(&mut rng, -s, s);
+            let y = centre[1] + uniform(&mut rng, -s, s);
+            let z = match v.kind {
+                VehicleKind::Auv => (centre[2] + uniform(&mut rng, -s, s)).max(1.0),
+                VehicleKind::Usv => 0.0,
+            };
+            let psi = leader0.eta[5] + uniform(&mut rng, -0.2, 0.2);
+            let u = uniform(&mut rng, -0.5, 0.5);
+            let sway = uniform(&mut rng, -0.5, 0.5);
+            match v.kind {
+                VehicleKind::Usv => ([x, y, psi, 0.0, 0.0, 0.0], [u, sway, 0.0, 0.0, 0.0, 0.0]),
+                VehicleKind::Auv => {
+                    let w = uniform(&mut rng, -0.5, 0.5);
+                    ([x, y, z, 0.0, 0.0, psi], [u, sway, w, 0.0, 0.0, 0.0])
+                }
+            }
+        }
+    }
+}
+
+impl RunPlan {
+    pub fn from_scenario(sc: &Scenario) -> Self {
+        let dt = sc.dt_s;
+        let path = leader_path(&sc.leader.trajectory);
+        let reference = LeaderReference::new(path.clone());
+        let leader0 = reference.state(0.0);
+        let schedule = sc.fault_schedule();
+
+        let mut nodes = vec![Node {
+            id: 0,
+            name: "leader".into(),
+            kind: "usv".into(),
+            dof: 6,
+            role: Role::Leader,
+            offset_ned_m: Some([0.0; 3]),
+        }];
+        let mut plant_vehicles = Vec::new();
+        let mut agents = vec![AgentPlan::Leader {
+            path: path.clone(),
+            dt,
+            period_ticks: period_ticks(sc.leader.period_s, dt),
+        }];
+        let mut channel_nodes = vec![ChannelNode {
+            id: 0,
+            medium: Medium::Surface,
+        }];
+        let offsets: Vec<(u32, [f64; 3])> = std::iter::once((0, [0.0; 3]))
+            .chain(
+                sc.vehicles
+                    .iter()
+                    .filter(|v| v.is_daftc())
+                    .map(|v| (v.id, v.offset_ned_m.unwrap_or([0.0; 3]))),
+            )
+            .collect();
+
+        for v in &sc.vehicles {
+            let role = if v.is_daftc() {
+                Role::Daftc
+            } else {
+                Role::OpenLoop
+            };
+            nodes.push(Node {
+                id: v.id,
+                name: v.name.clone(),
+                kind: v.kind.name().to_string(),
+                dof: v.dof(),
+                role,
+                offset_ned_m: v.offset_ned_m,
+            });
+            let (eta0, nu0) = initial_state(sc.seed, v, &leader0);
+            plant_vehicles.push(PlantVehicle {
+                id: v.id,
+                model: match v.kind {
+                    VehicleKind::Usv => ModelKind::Otter,
+                    VehicleKind::Auv => ModelKind::Remus100,
+                },
+                buoyancy_ratio: v.buoyancy_ratio.unwrap_or(1.0),
+                eta0,
+                nu0,
+            });
+            if v.is_daftc() {
+                channel_nodes.push(ChannelNode {
+                    id: v.id,
+                    medium: match v.kind {
+                        VehicleKind::Usv => Medium::Surface,
+                        VehicleKind::Auv => Medium::Underwater,
+                    },
+                });
+                agents.push(AgentPlan::Follower(Box::new(follower_config(
+                    sc, v, &offsets,
+                ))));
+            } else {
+                let schedule = v
+                    .tau_schedule
+                    .iter()
+                    .map(|step| {
+                        let mut tau = [0.0; 6];
+                        tau[..step.tau.len()].copy_from_slice(&step.tau);
+                        (first_tick_at_or_after(step.at_s, dt), tau)
+                    })
+                    .collect();
+                agents.push(AgentPlan::OpenLoop { id: v.id, schedule });
+            }
+        }
+
+        let channel = ChannelConfig {
+            dt,
+            seed: sc.seed,
+            nodes: channel_nodes,
+            edges: sc
+                .topology
+                .edges
+                .as_ref()
+                .map(|e| e.iter().map(|[a, b]| (*a, *b)).collect()),
+            p_link: sc.topology.p_link,
+            switch_every: period_ticks(sc.topology.switch_period_s, dt),
+            enforce_spanning_tree: sc.topology.enforce_spanning_tree,
+            radio_s: sc.delay.radio_s,
+            acoustic_s: sc.delay.acoustic_s,
+            max_rate: sc.delay.max_rate,
+            faults: schedule.clone(),
+        };
+        let plant = PlantConfig {
+            dt,
+            current_ned_mps: sc.environment.current_ned_mps,
+            vehicles: plant_vehicles,
+            faults: schedule.clone(),
+        };
+        RunPlan {
+            name: sc.name.clone(),
+            seed: sc.seed,
+            dt,
+            duration_s: sc.duration_s,
+            ticks: tick_count(sc.duration_s, dt),
+            record_every: sc.output.record_every,
+            window_s: sc.metrics.window_s,
+            roster: Roster { nodes },
+            leader_path: path,
+            leader_period_s: sc.leader.period_s,
+            plant,
+            channel,
+            agents,
+            schedule,
+        }
+    }
+}
+
+fn follower_config(
+    sc: &Scenario,
+    v: &scenario::Vehicle,
+    offsets: &[(u32, [f64; 3])],
+) -> FollowerConfig {
+    let dt = sc.dt_s;
+    let c = sc.vehicle_control(v);
+    let t = sc.vehicle_trigger(v);
+    FollowerConfig {
+        id: v.id,
+        dt,
+        hull: match v.kind {
+            VehicleKind::Usv => Hull::Usv,
+            VehicleKind::Auv => Hull::Auv,
+        },
+        offset_ned_m: v.offset_ned_m.unwrap_or([0.0; 3]),
+        offsets: offsets.to_vec(),
+        reference: match c.reference {
+            scenario::Reference::Leader => ReferenceMode::Leader,
+            scenario::Reference::Consensus => ReferenceMode::Consensus,
+        },
+        neighbor_timeout_s: c.neighbor_timeout_s,
+        feedforward: match c.feedforward {
+            scenario::Feedforward::Nominal => Feedforward::Nominal,
+            scenario::Feedforward::None => Feedforward::None,
+        },
+        gains: ControlGains {
+            k: c.k,
+            k_s: c.k_s,
+            k_r: c.k_r,
+            epsilon: c.epsilon,
+            gamma_w: c.gamma_w,
+            sigma_w: c.sigma_w,
+            gamma_lambda: c.gamma_lambda,
+            sigma_lambda: c.sigma_lambda,
+            lambda_min: c.lambda_min,
+            lambda_deadzone: c.lambda_deadzone,
+            rbf_neurons: c.rbf_neurons as usize,
+            rbf_width: c.rbf_width,
+        },
+        nominal_model_error: v.nominal_model_error,
+        tau_max: v.tau_max.clone(),
+        trigger: match t.kind {
+            TriggerKind::Dynamic => TriggerRule::Dynamic {
+                alpha: t.alpha,
+                beta: t.beta,
+                gamma: t.gamma,
+                sigma0: t.sigma0,
+                sigma_min: t.sigma_min,
+            },
+            TriggerKind::Static => TriggerRule::Static {
+                threshold: t.threshold,
+            },
+            TriggerKind::Periodic => TriggerRule::Periodic {
+                period_ticks: period_ticks(t.period_s, dt),
+            },
+        },
+        hold: match t.hold {
+            scenario::Hold::Zoh => Hold::Zoh,
+            scenario::Hold::Predictive => Hold::Predictive,
+            scenario::Hold::Formation => Hold::Formation,
+        },
+        trigger_weights: t.weights,
+    }
+}

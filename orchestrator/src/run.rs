@@ -1,0 +1,234 @@
+//! `shoal run`: the run folder, the engine, the progress bar, `metrics.json` and the Table-2
+//! summary beside the paper's numbers.
+
+use std::fs;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use shoal_agents::LeaderReference;
+
+use crate::inline::{self, EngineError};
+use crate::metrics::{Metrics, hardware};
+use crate::plan::RunPlan;
+use crate::record::{Recorder, RecorderSetup, RecorderThread};
+use crate::scenario::Scenario;
+use crate::summary;
+
+/// Which engine runs the cores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EngineKind {
+    /// One process per vehicle over iceoryx2 (the default once it lands).
+    Processes,
+    /// Every core in this process: the reference and the fast path.
+    Inline,
+}
+
+impl EngineKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineKind::Processes => "processes",
+            EngineKind::Inline => "inline",
+        }
+    }
+}
+
+/// Everything `shoal run` was asked for, after parsing.
+#[derive(Debug, Clone)]
+pub struct RunRequest {
+    pub scenario: Scenario,
+    pub engine: EngineKind,
+    pub out: Option<PathBuf>,
+    pub force: bool,
+    pub quiet: bool,
+    pub notes: Vec<String>,
+}
+
+/// How a run ended, mapped to the exit code by `main`.
+#[derive(Debug)]
+pub enum RunEnd {
+    Done(Box<Metrics>),
+    /// SIGINT (130) or SIGTERM (143).
+    Signalled(i32),
+}
+
+/// A unique, short run id: also the iceoryx2 prefix of the process engine.
+pub fn new_run_id() -> String {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u128(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos()),
+    );
+    h.write_u32(std::process::id());
+    format!("{:08x}", h.finish() as u32)
+}
+
+/// SIGINT/SIGTERM handling: the first signal asks the run to stop (flush, clean, exit 130/143).
+#[derive(Clone)]
+pub struct Stop {
+    flag: Arc<AtomicBool>,
+    signal: Arc<AtomicI32>,
+}
+
+impl Stop {
+    pub fn install() -> anyhow::Result<Self> {
+        let stop = Stop {
+            flag: Arc::new(AtomicBool::new(false)),
+            signal: Arc::new(AtomicI32::new(0)),
+        };
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            let flag = stop.flag.clone();
+            let which = stop.signal.clone();
+            // SAFETY: the handler only stores to atomics, which is async-signal-safe.
+            unsafe {
+                signal_hook::low_level::register(sig, move || {
+                    which.store(sig, Ordering::SeqCst);
+                    flag.store(true, Ordering::SeqCst);
+                })
+            }
+            .context("installing the signal handler")?;
+        }
+        Ok(stop)
+    }
+
+    pub fn requested(&self) -> bool {
+        self.flag.load(Ordering::SeqCst)
+    }
+
+    /// 130 for SIGINT, 143 for SIGTERM.
+    pub fn exit_code(&self) -> i32 {
+        128 + self.signal.load(Ordering::SeqCst)
+    }
+}
+
+/// Create the run folder: `--out DIR` (new, or existing and empty; non-empty needs `--force`), or
+/// `runs/<scenario>-<run id>/`.
+pub fn prepare_dir(
+    out: Option<&Path>,
+    force: bool,
+    scenario: &str,
+    run_id: &str,
+) -> Result<PathBuf, String> {
+    let dir = match out {
+        Some(d) => d.to_path_buf(),
+        None => PathBuf::from("runs").join(format!("{scenario}-{run_id}")),
+    };
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(format!("{}: exists and is not a folder", dir.display()));
+        }
+        let non_empty = fs::read_dir(&dir)
+            .map_err(|e| format!("{}: {e}", dir.display()))?
+            .next()
+            .is_some();
+        if non_empty && !force {
+            return Err(format!(
+                "{}: folder is not empty (use --force to write into it)",
+                dir.display()
+            ));
+        }
+    }
+    fs::create_dir_all(&dir)
+        .map_err(|e| format!("{}: cannot create the run folder: {e}", dir.display()))?;
+    Ok(dir)
+}
+
+/// Run a prepared request. Prints the run id first; returns the metrics or the signal.
+pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyhow::Result<RunEnd> {
+    let started = Instant::now();
+    let sc = &req.scenario;
+    fs::write(dir.join("scenario.resolved.toml"), sc.to_resolved_toml())
+        .with_context(|| format!("{}: writing scenario.resolved.toml", dir.display()))?;
+    let plan = RunPlan::from_scenario(sc);
+    let setup = RecorderSetup {
+        dt: plan.dt,
+        ticks: plan.ticks,
+        record_every: plan.record_every,
+        window_s: plan.window_s,
+        roster: plan.roster.clone(),
+        schedule: plan.schedule.clone(),
+        leader: LeaderReference::new(plan.leader_path.clone()),
+        leader_period_s: plan.leader_period_s,
+    };
+    let recorder = Recorder::create(dir, setup)
+        .with_context(|| format!("{}: creating the recording", dir.display()))?;
+    let mut recorder = RecorderThread::spawn(recorder).context("starting the recorder")?;
+
+    let bar =
+        (!req.quiet && std::io::stderr().is_terminal()).then(|| progress_bar(plan.ticks, plan.dt));
+    let startup_s = started.elapsed().as_secs_f64();
+    let result = match req.engine {
+        EngineKind::Inline | EngineKind::Processes => inline::run(&plan, &mut recorder, |k| {
+            if let Some(b) = &bar {
+                b.set_position(k);
+            }
+            !stop.requested()
+        }),
+    };
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let (stats, final_states) = match result {
+        Ok(s) => s,
+        Err(EngineError::Interrupted) => {
+            recorder.flush().context("flushing the recording")?;
+            return Ok(RunEnd::Signalled(stop.exit_code()));
+        }
+        Err(e) => {
+            let _ = recorder.flush();
+            return Err(anyhow::Error::new(e));
+        }
+    };
+
+    let recorder = recorder
+        .finish(&final_states)
+        .with_context(|| format!("{}: writing the recording", dir.display()))?;
+    let (followers, faults, communication, trace_digest) = recorder.summarize(plan.duration_s);
+    let metrics = Metrics {
+        schema: 1,
+        run_id: run_id.to_string(),
+        shoal_version: env!("CARGO_PKG_VERSION").to_string(),
+        git: env!("SHOAL_GIT").to_string(),
+        hardware: hardware(),
+        scenario: sc.name.clone(),
+        engine: req.engine.name().to_string(),
+        seed: sc.seed,
+        dt_s: plan.dt,
+        duration_s: plan.duration_s,
+        ticks: stats.ticks,
+        wall_s: stats.wall_s,
+        startup_s,
+        window_s: plan.window_s,
+        followers,
+        faults,
+        communication,
+        trace_digest,
+    };
+    let json = serde_json::to_string_pretty(&metrics).context("encoding metrics.json")?;
+    fs::write(dir.join("metrics.json"), json + "\n")
+        .with_context(|| format!("{}: writing metrics.json", dir.display()))?;
+    Ok(RunEnd::Done(Box::new(metrics)))
+}
+
+fn progress_bar(ticks: u64, dt: f64) -> ProgressBar {
+    let bar = ProgressBar::new(ticks);
+    let style = ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] {bar:40} {msg} {per_sec} ETA {eta}",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar.set_message(format!("{:.0} s simulated", ticks as f64 * dt));
+    bar
+}
+
+/// Print what the run found, beside the paper's Table 2 when the scenario is the paper's.
+pub fn print_summary(m: &Metrics, dir: &Path) {
+    println!("{}", summary::render(m));
+    println!("run folder: {}", dir.display());
+}

@@ -1,0 +1,272 @@
+//! The text `shoal check` prints: the resolved scenario in a form a person can check against
+//! what they meant, one concern per line, faults in time order.
+
+use std::fmt::Write;
+
+use super::faults;
+use super::types::*;
+use super::validate::num;
+
+fn vector(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|&x| num(x)).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// `k = 2.0, hold = "zoh"` for the keys an override sets.
+fn overrides<T: serde::Serialize>(table: &str, over: &T) -> Vec<String> {
+    toml::to_string(over)
+        .map(|s| {
+            s.lines()
+                .filter(|l| !l.trim().is_empty())
+                .map(|l| format!("{table}.{}", l.trim()))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn trajectory(t: &Trajectory) -> String {
+    match t {
+        Trajectory::Sine {
+            speed_mps,
+            amplitude_m,
+            omega_radps,
+            start_ned_m,
+        } => format!(
+            "sine from {}: {} m/s along x, amplitude {} m, omega {} rad/s",
+            vector(start_ned_m),
+            num(*speed_mps),
+            num(*amplitude_m),
+            num(*omega_radps)
+        ),
+        Trajectory::Line {
+            speed_mps,
+            heading_rad,
+            start_ned_m,
+        } => format!(
+            "line from {}: {} m/s, heading {} rad",
+            vector(start_ned_m),
+            num(*speed_mps),
+            num(*heading_rad)
+        ),
+        Trajectory::Circle {
+            center_ned_m,
+            radius_m,
+            speed_mps,
+            phase_rad,
+        } => format!(
+            "circle around {}: radius {} m, {} m/s, phase {} rad",
+            vector(center_ned_m),
+            num(*radius_m),
+            num(*speed_mps),
+            num(*phase_rad)
+        ),
+        Trajectory::Waypoints {
+            points_ned_m,
+            speed_mps,
+            turn_radius_m,
+        } => {
+            let pts: Vec<String> = points_ned_m.iter().map(|p| vector(p)).collect();
+            format!(
+                "waypoints {}: {} m/s, turn radius {} m, then station keeping",
+                pts.join(" "),
+                num(*speed_mps),
+                num(*turn_radius_m)
+            )
+        }
+    }
+}
+
+fn trigger(t: &Trigger) -> String {
+    let hold = match t.hold {
+        Hold::Zoh => "zoh",
+        Hold::Predictive => "predictive",
+        Hold::Formation => "formation",
+    };
+    let mut s = match t.kind {
+        TriggerKind::Dynamic => format!(
+            "dynamic (hold {hold}): alpha {}, beta {}, gamma {}, sigma0 {}, sigma_min {}",
+            num(t.alpha),
+            num(t.beta),
+            num(t.gamma),
+            num(t.sigma0),
+            num(t.sigma_min)
+        ),
+        TriggerKind::Static => format!("static (hold {hold}): threshold {}", num(t.threshold)),
+        TriggerKind::Periodic => format!("periodic (hold {hold}): every {} s", num(t.period_s)),
+    };
+    if t.weights.iter().any(|&w| w != 1.0) {
+        let _ = write!(s, ", weights {}", vector(&t.weights));
+    }
+    s
+}
+
+fn control(c: &Control) -> String {
+    let reference = match c.reference {
+        Reference::Leader => "leader",
+        Reference::Consensus => "consensus",
+    };
+    let ff = match c.feedforward {
+        Feedforward::Nominal => "nominal",
+        Feedforward::None => "none",
+    };
+    format!(
+        "reference {reference}, feedforward {ff}: k {}, k_s {}, k_r {}, epsilon {}, gamma_w {}, sigma_w {}, gamma_lambda {}, sigma_lambda {}, lambda_min {}, lambda_deadzone {}, {} RBF neurons of width {}, neighbour timeout {} s",
+        num(c.k),
+        num(c.k_s),
+        num(c.k_r),
+        num(c.epsilon),
+        num(c.gamma_w),
+        num(c.sigma_w),
+        num(c.gamma_lambda),
+        num(c.sigma_lambda),
+        num(c.lambda_min),
+        num(c.lambda_deadzone),
+        c.rbf_neurons,
+        num(c.rbf_width),
+        num(c.neighbor_timeout_s)
+    )
+}
+
+fn start(v: &Vehicle) -> String {
+    match &v.start {
+        Start::Spread { spread_m, around } => format!(
+            "start within {} m of the {}",
+            num(*spread_m),
+            match around {
+                SpreadAround::Slot => "slot",
+                SpreadAround::Leader => "leader",
+            }
+        ),
+        Start::Exact { pose, velocity } => {
+            format!("start at {} moving {}", vector(pose), vector(velocity))
+        }
+    }
+}
+
+pub(crate) fn summary(s: &Scenario) -> String {
+    let mut out = String::new();
+    // Writing to a String cannot fail; the results are ignored for that reason.
+    let _ = writeln!(out, "scenario {:?}, seed {}", s.name, s.seed);
+    let _ = writeln!(
+        out,
+        "  time       dt {} s, {} s = {} ticks; metrics over [{}, {}] s; a trajectory row every {}",
+        num(s.dt_s),
+        num(s.duration_s),
+        s.ticks(),
+        num(s.metrics.window_s[0]),
+        num(s.metrics.window_s[1]),
+        match s.output.record_every {
+            1 => "tick".to_string(),
+            n => format!("{n} ticks"),
+        }
+    );
+    let _ = writeln!(
+        out,
+        "  current    {} m/s (NED)",
+        vector(&s.environment.current_ned_mps)
+    );
+    let _ = writeln!(
+        out,
+        "  leader     {}; broadcast every {} s",
+        trajectory(&s.leader.trajectory),
+        num(s.leader.period_s)
+    );
+    let _ = writeln!(out, "  trigger    {}", trigger(&s.trigger));
+    let _ = writeln!(out, "  control    {}", control(&s.control));
+    let graph = match &s.topology.edges {
+        None => "fully connected".to_string(),
+        Some(e) => {
+            let edges: Vec<String> = e.iter().map(|[f, t]| format!("{f}->{t}")).collect();
+            format!("edges {}", edges.join(" "))
+        }
+    };
+    let _ = writeln!(
+        out,
+        "  topology   {graph}; each link up with p {}, redrawn every {} s; spanning tree {}",
+        num(s.topology.p_link),
+        num(s.topology.switch_period_s),
+        if s.topology.enforce_spanning_tree {
+            "enforced"
+        } else {
+            "not enforced"
+        }
+    );
+    let _ = writeln!(
+        out,
+        "  delays     radio {} s, acoustic {} s, |rate| <= {}",
+        vector(&s.delay.radio_s),
+        vector(&s.delay.acoustic_s),
+        num(s.delay.max_rate)
+    );
+    let _ = writeln!(out, "  vehicles   {}", s.vehicles.len());
+    let width = s
+        .vehicles
+        .iter()
+        .map(|v| v.name.chars().count() + 2)
+        .max()
+        .unwrap_or(0);
+    for v in &s.vehicles {
+        let slot = v
+            .offset_ned_m
+            .map_or_else(|| "no slot".to_string(), |o| format!("slot {}", vector(&o)));
+        let quoted = format!("{:?}", v.name);
+        let _ = writeln!(
+            out,
+            "    {:>3} {quoted:<width$}  {} {:<8} {:<9} {slot}, {}",
+            v.id,
+            v.kind.name(),
+            v.model.name(),
+            v.controller.name(),
+            start(v),
+        );
+        let mut extras = Vec::new();
+        if let Some(b) = v.buoyancy_ratio
+            && b != 1.0
+        {
+            extras.push(format!("buoyancy_ratio {}", num(b)));
+        }
+        if v.nominal_model_error != 0.0 {
+            extras.push(format!(
+                "nominal_model_error {}",
+                num(v.nominal_model_error)
+            ));
+        }
+        if let Some(t) = &v.tau_max {
+            extras.push(format!("tau_max {}", vector(t)));
+        }
+        if !v.tau_schedule.is_empty() {
+            let steps: Vec<String> = v
+                .tau_schedule
+                .iter()
+                .map(|st| format!("{} s {}", num(st.at_s), vector(&st.tau)))
+                .collect();
+            extras.push(format!("tau_schedule {}", steps.join("; ")));
+        }
+        extras.extend(overrides("control", &v.control));
+        extras.extend(overrides("trigger", &v.trigger));
+        for e in extras {
+            let _ = writeln!(out, "        {e}");
+        }
+    }
+    let _ = writeln!(out, "  faults     {}", s.faults.len());
+    let mut order: Vec<usize> = (0..s.faults.len()).collect();
+    order.sort_by(|&a, &b| s.faults[a].at_s.total_cmp(&s.faults[b].at_s));
+    for i in order {
+        let f = &s.faults[i];
+        let until = f
+            .until_s
+            .map_or_else(String::new, |u| format!(" until {} s", num(u)));
+        let late = if faults::fires(f, s) {
+            ""
+        } else {
+            " (after the end: never fires)"
+        };
+        let _ = writeln!(
+            out,
+            "    fault[{i}] at {} s{until}: {}{late}",
+            num(f.at_s),
+            faults::summary_line(f, s)
+        );
+    }
+    out
+}

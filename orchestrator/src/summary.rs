@@ -1,0 +1,190 @@
+//! The end-of-run summary: Shoal's Table 2 beside the paper's (SPEC §3) when the run is the
+//! paper scenario, otherwise Shoal's figures alone.
+
+use std::fmt::Write as _;
+
+use crate::metrics::Metrics;
+
+/// One column of the paper's Table 2.
+#[derive(Debug, Clone, Copy)]
+pub struct PaperColumn {
+    pub name: &'static str,
+    pub rmse_m: f64,
+    pub mae_m: f64,
+    pub triggers: u64,
+    pub mean_interval_s: f64,
+}
+
+const fn col(
+    name: &'static str,
+    rmse_m: f64,
+    mae_m: f64,
+    triggers: u64,
+    mean_interval_s: f64,
+) -> PaperColumn {
+    PaperColumn {
+        name,
+        rmse_m,
+        mae_m,
+        triggers,
+        mean_interval_s,
+    }
+}
+
+/// The paper's Table 2, by follower name (its AUV 1–3 are SPEC's AUV 3–5).
+pub const PAPER_TABLE2: [PaperColumn; 5] = [
+    col("USV 1", 0.09, 0.07, 28, 28.5),
+    col("USV 2", 0.14, 0.11, 33, 24.2),
+    col("AUV 3", 0.12, 0.09, 30, 26.7),
+    col("AUV 4", 0.13, 0.10, 34, 23.5),
+    col("AUV 5", 0.12, 0.09, 29, 27.6),
+];
+/// The paper's communication reduction against 10 Hz periodic broadcasting.
+pub const PAPER_REDUCTION: f64 = 0.996;
+/// The paper's fault peaks (USV 2 at 300 s, AUV 4 at 500 s), m.
+pub const PAPER_FAULT_PEAK_M: f64 = 0.19;
+
+fn is_paper(m: &Metrics) -> bool {
+    m.scenario == "paper"
+        && m.followers.len() == PAPER_TABLE2.len()
+        && m.followers
+            .iter()
+            .zip(PAPER_TABLE2.iter())
+            .all(|(f, p)| f.name == p.name)
+}
+
+fn cell(v: Option<f64>, prec: usize) -> String {
+    v.map_or_else(|| "-".into(), |x| format!("{x:.prec$}"))
+}
+
+/// The multi-line summary.
+pub fn render(m: &Metrics) -> String {
+    let mut s = String::new();
+    let rate = if m.wall_s > 0.0 {
+        m.ticks as f64 / m.wall_s
+    } else {
+        f64::NAN
+    };
+    let _ = writeln!(
+        s,
+        "{} ({} engine, seed {}): {} ticks of {} s in {:.2} s ({:.0} ticks/s)",
+        m.scenario, m.engine, m.seed, m.ticks, m.dt_s, m.wall_s, rate
+    );
+    let paper = is_paper(m);
+    let _ = write!(
+        s,
+        "{:<28}",
+        format!("window [{}, {}] s", m.window_s[0], m.window_s[1])
+    );
+    for f in &m.followers {
+        let _ = write!(s, "{:>10}", f.name);
+    }
+    s.push('\n');
+    let mut row = |label: &str, paper_vals: Option<Vec<String>>, vals: Vec<String>| {
+        if let Some(p) = paper_vals {
+            let _ = write!(s, "{:<20}{:>8}", label, "paper");
+            for v in p {
+                let _ = write!(s, "{v:>10}");
+            }
+            s.push('\n');
+            let _ = write!(s, "{:<20}{:>8}", "", "shoal");
+        } else {
+            let _ = write!(s, "{label:<28}");
+        }
+        for v in vals {
+            let _ = write!(s, "{v:>10}");
+        }
+        s.push('\n');
+    };
+    let pv =
+        |f: &dyn Fn(&PaperColumn) -> String| paper.then(|| PAPER_TABLE2.iter().map(f).collect());
+    row(
+        "RMSE (m)",
+        pv(&|p| format!("{:.2}", p.rmse_m)),
+        m.followers.iter().map(|f| cell(f.rmse_m, 4)).collect(),
+    );
+    row(
+        "MAE (m)",
+        pv(&|p| format!("{:.2}", p.mae_m)),
+        m.followers.iter().map(|f| cell(f.mae_m, 4)).collect(),
+    );
+    row(
+        "triggers",
+        pv(&|p| p.triggers.to_string()),
+        m.followers.iter().map(|f| f.triggers.to_string()).collect(),
+    );
+    row(
+        "mean interval (s)",
+        pv(&|p| format!("{:.1}", p.mean_interval_s)),
+        m.followers
+            .iter()
+            .map(|f| cell(f.mean_trigger_interval_s, 1))
+            .collect(),
+    );
+    let c = &m.communication;
+    let _ = writeln!(
+        s,
+        "communication: {} follower samples vs {} periodic (10 Hz): reduction {}{}",
+        c.follower_triggers,
+        c.periodic_baseline,
+        c.reduction
+            .map_or_else(|| "-".into(), |r| format!("{:.2} %", 100.0 * r)),
+        if paper {
+            format!(" (paper ≈ {:.1} %)", 100.0 * PAPER_REDUCTION)
+        } else {
+            String::new()
+        }
+    );
+    let _ = writeln!(
+        s,
+        "channel: {} deliveries, {} copies lost, {} topology switches, {} redraws, {} Assumption 1 violations",
+        c.deliveries, c.lost, c.topology_switches, c.topology_redraws, c.assumption1_violations
+    );
+    for f in &m.faults {
+        let what = match (&f.target, &f.link) {
+            (Some(t), _) => {
+                let name = m
+                    .followers
+                    .iter()
+                    .find(|x| x.id == *t)
+                    .map_or_else(|| format!("vehicle {t}"), |x| x.name.clone());
+                format!(
+                    "{name} {}{}",
+                    f.kind,
+                    f.channel
+                        .as_ref()
+                        .map_or_else(String::new, |c| format!(" {c}"))
+                )
+            }
+            (None, Some(l)) => format!("{} {l}", f.kind),
+            (None, None) => f.kind.clone(),
+        };
+        let _ = write!(s, "fault t = {} s {what}", f.at_s);
+        if let Some(v) = f.value {
+            let _ = write!(s, " {v}");
+        }
+        let _ = write!(s, ": peak error {} m", cell(f.peak_error_m, 4));
+        if paper {
+            let _ = write!(s, " (paper ≤ {PAPER_FAULT_PEAK_M})");
+        }
+        if let Some(l) = f.lambda_hat_after {
+            let _ = write!(s, ", λ̂ after {l:.3}");
+            if f.kind == "effectiveness" {
+                let _ = write!(
+                    s,
+                    " (true {})",
+                    f.value.map_or_else(|| "-".into(), |v| v.to_string())
+                );
+            }
+        }
+        if let Some(b) = f.bhat_shift {
+            let _ = write!(s, ", b̂ shift {b:.3}");
+        }
+        if let Some(r) = f.recovery_s {
+            let _ = write!(s, ", recovered after {r:.1} s");
+        }
+        s.push('\n');
+    }
+    let _ = write!(s, "trace_digest {}", m.trace_digest);
+    s
+}

@@ -1,0 +1,186 @@
+//! Bad input through the real binary: `shoal check FILE` and `shoal run FILE` exit 2 with one
+//! `error:` line naming the file, line and key, before anything starts (SPEC §6).
+
+use std::path::Path;
+use std::time::Duration;
+
+use shoal_tests::{describe, repo_path, shoal};
+
+/// (file, expected line, expected key) from each file's `# expect: LINE KEY` header.
+fn bad_files() -> Vec<(std::path::PathBuf, String, String)> {
+    let dir = repo_path("tests/bad_scenarios");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .map(|p| {
+            let text =
+                std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let header = text.lines().next().unwrap_or("");
+            let rest = header
+                .strip_prefix("# expect: ")
+                .unwrap_or_else(|| panic!("{}: no expect header", p.display()));
+            let (line, key) = rest
+                .split_once(' ')
+                .unwrap_or_else(|| panic!("{}: bad expect header", p.display()));
+            (p, line.to_string(), key.trim().to_string())
+        })
+        .collect()
+}
+
+fn assert_one_line_error(out: &std::process::Output, file: &Path, line: &str, key: &str) {
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}: {}",
+        file.display(),
+        describe(out)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(
+        lines.len(),
+        1,
+        "{}: one line expected: {stderr}",
+        file.display()
+    );
+    let name = file.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let l = lines[0];
+    assert!(l.starts_with("error: "), "{l}");
+    assert!(l.contains(name), "{l} does not name the file {name}");
+    assert!(
+        l.contains(&format!(":{line}: ")),
+        "{l} does not name line {line}"
+    );
+    assert!(l.contains(key), "{l} does not name the key {key}");
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("RUST_BACKTRACE"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn at_least_twenty_distinct_mistakes_are_caught_by_check_and_run() {
+    let files = bad_files();
+    assert!(files.len() >= 20, "only {} bad scenarios", files.len());
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut messages = std::collections::BTreeSet::new();
+    for (i, (file, line, key)) in files.iter().enumerate() {
+        let f = file.to_str().expect("path");
+        let check = shoal(&["check", f], Duration::from_secs(10));
+        assert_one_line_error(&check, file, line, key);
+        messages.insert(String::from_utf8_lossy(&check.stderr).to_string());
+
+        let out_dir = tmp.path().join(format!("run{i}"));
+        let run = shoal(
+            &[
+                "run",
+                f,
+                "--engine",
+                "inline",
+                "--out",
+                out_dir.to_str().expect("path"),
+            ],
+            Duration::from_secs(10),
+        );
+        assert_one_line_error(&run, file, line, key);
+        assert!(
+            !out_dir.exists(),
+            "{}: a run folder was created for an invalid scenario",
+            file.display()
+        );
+        assert!(
+            run.stdout.is_empty(),
+            "{}: nothing may start: {}",
+            file.display(),
+            describe(&run)
+        );
+    }
+    assert_eq!(
+        messages.len(),
+        files.len(),
+        "every mistake has its own message"
+    );
+}
+
+#[test]
+fn bad_command_line_and_folders_exit_2() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let missing = tmp.path().join("nope.toml");
+    let out = shoal(
+        &["check", missing.to_str().expect("path")],
+        Duration::from_secs(10),
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nope.toml"));
+
+    let out = shoal(&["run", "--engine", "warp"], Duration::from_secs(10));
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+
+    let out = shoal(&["run", "--duration", "-5"], Duration::from_secs(10));
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).starts_with("error: "));
+
+    // A non-empty --out folder is refused without --force.
+    let full = tmp.path().join("full");
+    std::fs::create_dir_all(&full).expect("mkdir");
+    std::fs::write(full.join("keep.txt"), "x").expect("write");
+    let out = shoal(
+        &[
+            "run",
+            "--engine",
+            "inline",
+            "--duration",
+            "1",
+            "--out",
+            full.to_str().expect("path"),
+        ],
+        Duration::from_secs(10),
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not empty"));
+    let out = shoal(
+        &[
+            "run",
+            "--engine",
+            "inline",
+            "--quiet",
+            "--duration",
+            "1",
+            "--force",
+            "--out",
+            full.to_str().expect("path"),
+        ],
+        Duration::from_secs(30),
+    );
+    assert!(out.status.success(), "{}", describe(&out));
+    assert!(full.join("keep.txt").exists() && full.join("metrics.json").exists());
+
+    // A faults file with a mistake names that file.
+    let faults = tmp.path().join("faults.toml");
+    std::fs::write(
+        &faults,
+        "[[fault]]\nat_s = 10.0\ntarget = 9\nkind = \"bias\"\nchannel = \"yaw\"\nvalue = 1.0\n",
+    )
+    .expect("write");
+    let out = shoal(
+        &[
+            "run",
+            "--faults",
+            faults.to_str().expect("path"),
+            "--out",
+            tmp.path().join("x").to_str().expect("p"),
+        ],
+        Duration::from_secs(10),
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("faults.toml:3:") && err.contains("fault[0].target"),
+        "{err}"
+    );
+}
