@@ -248,9 +248,16 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
         self.w_hat.ger(dt * g.gamma_w, &s, &self.phi, 1.0);
 
         // Λ̂: λ̂̇_k = γ_λ τ_k (Gᵀs)_k − γ_λ σ_λ (λ̂_k − 1) (the law that cancels the cross term of
-        // the proof), gradient gated by ‖s‖ < dead-zone, projected onto [λ_min, 1].
+        // the proof), projected onto [λ_min, 1]. The gradient scales with τ, so it may only act
+        // once the transient is over: SPEC's dead-zone ‖s‖ < d is not enough, because in the
+        // sliding phase of a transient s is small while e_v ≈ −K e_η and τ are huge (measured: λ̂
+        // fell from 1 to 0.26 in one tick at τ_Y = −36 kN and the run diverged, in 4 of 40 seeds
+        // of a single USV and 6 of 20 seeds of the paper scenario). So both parts of s must be
+        // inside the dead-zone as well.
         let gts = self.nominal.mass_inv() * (j.transpose() * s);
-        let learn = s.norm() < g.lambda_deadzone;
+        let learn = g.lambda_deadzone > s.norm()
+            && g.lambda_deadzone > err.e_v.norm()
+            && g.lambda_deadzone > (err.e_eta * g.k).norm();
         for i in 0..N {
             let grad = if learn { tau[i] * gts[i] } else { 0.0 };
             let next = self.lambda_hat[i]
@@ -318,6 +325,23 @@ mod tests {
         assert!(out.tau[0] > 0.0);
         assert!(out.tau[1].abs() < 1e-9);
         assert!(c.w_hat_norm() > 0.0);
+    }
+
+    #[test]
+    fn lambda_gradient_stays_off_in_the_sliding_phase_of_a_transient() {
+        let mut c = controller(Feedforward::None);
+        let z = SVector::<f64, 3>::zeros();
+        // Near the sliding surface (s = −0.3) but 5 m from the slot and closing at 7.2 m/s: the
+        // gradient would see a huge τ; it must not act.
+        let sliding = FormationError {
+            e_eta: SVector::from([-5.0, 0.0, 0.0]),
+            e_v: SVector::from([7.2, 0.0, 0.0]),
+            eta_ddot_d: z,
+        };
+        for _ in 0..100 {
+            step(&mut c, &z, &z, &sliding);
+        }
+        assert_eq!(c.lambda_hat(), &SVector::<f64, 3>::repeat(1.0));
     }
 
     #[test]
