@@ -6,6 +6,7 @@ pub mod inline;
 pub mod metrics;
 pub mod plan;
 pub mod record;
+pub mod reproduce;
 pub mod roster;
 pub mod run;
 pub mod scenario;

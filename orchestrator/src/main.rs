@@ -51,6 +51,15 @@ enum Command {
         /// Scenario TOML file.
         scenario: PathBuf,
     },
+    /// Run the paper scenario under every trigger setting in both reference modes and write the
+    /// paper-vs-Shoal comparison (docs/reproduction.md).
+    Reproduce {
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Markdown file to write.
+        #[arg(long, default_value = "docs/reproduction.md")]
+        out: PathBuf,
+    },
 }
 
 /// One-line error, exit 2: bad input, nothing started.
@@ -85,6 +94,7 @@ fn main() -> ExitCode {
             }
             Err(e) => invalid(e),
         },
+        Command::Reproduce { seed, out } => reproduce_command(seed, &out),
         Command::Run {
             scenario,
             engine,
@@ -163,4 +173,47 @@ fn run_command(req: RunRequest) -> ExitCode {
             ExitCode::from(3)
         }
     }
+}
+
+fn reproduce_command(seed: u64, out: &std::path::Path) -> ExitCode {
+    use shoal_orchestrator::reproduce;
+    let mut base = match Scenario::paper() {
+        Ok(s) => s,
+        Err(e) => return invalid(e),
+    };
+    if let Err(e) = base.set_seed(seed) {
+        return invalid(e);
+    }
+    let stop = match Stop::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(3);
+        }
+    };
+    let runs = reproduce::runs_dir(seed);
+    let results = match reproduce::run_grid(&base, &reproduce::grid(), &runs, &stop) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(if stop.requested() {
+                stop.exit_code() as u8
+            } else {
+                3
+            });
+        }
+    };
+    let command = format!("shoal reproduce --seed {seed} --out {}", out.display());
+    let doc = reproduce::render(&results, seed, &command);
+    if let Err(e) = std::fs::write(out, doc) {
+        eprintln!("error: {}: {e}", out.display());
+        return ExitCode::from(3);
+    }
+    println!(
+        "wrote {} ({} runs in {})",
+        out.display(),
+        results.len(),
+        runs.display()
+    );
+    ExitCode::SUCCESS
 }
