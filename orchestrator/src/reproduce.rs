@@ -155,7 +155,7 @@ fn f(v: Option<f64>, prec: usize) -> String {
     v.map_or_else(|| "–".into(), |x| format!("{x:.prec$}"))
 }
 
-fn fault<'a>(m: &'a Metrics, target: u32) -> Option<&'a crate::metrics::FaultMetrics> {
+fn fault(m: &Metrics, target: u32) -> Option<&crate::metrics::FaultMetrics> {
     m.faults.iter().find(|x| x.target == Some(target))
 }
 
@@ -196,7 +196,8 @@ pub fn render(results: &[(Setting, Outcome)], seed: u64, command: &str) -> Strin
         let _ = write!(s, " {} |", p.name);
     }
     let _ = writeln!(s, "\n|---|---|---|---|---|---|---|");
-    let rows: [(&str, &dyn Fn(usize) -> String, &dyn Fn(usize) -> String); 4] = [
+    type Cell<'a> = &'a dyn Fn(usize) -> String;
+    let rows: [(&str, Cell, Cell); 4] = [
         (
             "RMSE (m)",
             &|i| format!("{:.2}", PAPER_TABLE2[i].rmse_m),
