@@ -9,6 +9,7 @@ pub mod hold;
 pub mod leader;
 pub mod open_loop;
 pub mod reference;
+pub mod spec;
 pub mod trigger;
 
 use shoal_channel::{AgentTelemetry, Delivery, Dof6, StateSample, VehicleState};
@@ -18,6 +19,7 @@ pub use follower::{Follower, FollowerConfig, Hull, ReferenceMode};
 pub use leader::LeaderAgent;
 pub use open_loop::OpenLoopAgent;
 pub use reference::{LeaderPath, LeaderReference, LeaderState};
+pub use spec::AgentSpec;
 pub use trigger::{DynamicTrigger, TriggerRule};
 
 /// A numerical failure inside an agent, named by vehicle and time.

@@ -2,7 +2,9 @@
 //! that configures every core, the lockstep clock, the inline engine, process supervision,
 //! recording, metrics and reports.
 
+pub mod bench;
 pub mod inline;
+pub mod mcap_out;
 pub mod metrics;
 pub mod plan;
 pub mod record;

@@ -4,8 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 use shoal_agents::{
-    Agent, ControlGains, Feedforward, Follower, FollowerConfig, Hull, LeaderAgent, LeaderPath,
-    LeaderReference, OpenLoopAgent, ReferenceMode, TriggerRule,
+    AgentSpec, ControlGains, Feedforward, FollowerConfig, Hull, LeaderPath, LeaderReference,
+    ReferenceMode, TriggerRule,
 };
 use shoal_channel::rng::{Purpose, stream, uniform};
 use shoal_channel::time::{first_tick_at_or_after, period_ticks, tick_count};
@@ -14,50 +14,6 @@ use shoal_plant::{ModelKind, PlantConfig, PlantVehicle};
 
 use crate::roster::{Node, Role, Roster};
 use crate::scenario::{self, Scenario, SpreadAround, Start, Trajectory, TriggerKind, VehicleKind};
-
-/// What one node's agent is built from.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum AgentPlan {
-    Leader {
-        path: LeaderPath,
-        dt: f64,
-        period_ticks: u64,
-    },
-    Follower(Box<FollowerConfig>),
-    OpenLoop {
-        id: u32,
-        schedule: Vec<(u64, Dof6)>,
-    },
-}
-
-impl AgentPlan {
-    pub fn id(&self) -> u32 {
-        match self {
-            AgentPlan::Leader { .. } => 0,
-            AgentPlan::Follower(f) => f.id,
-            AgentPlan::OpenLoop { id, .. } => *id,
-        }
-    }
-
-    /// A fresh agent (also what `agent_restart` starts).
-    pub fn build(&self) -> Agent {
-        match self {
-            AgentPlan::Leader {
-                path,
-                dt,
-                period_ticks,
-            } => Agent::Leader(LeaderAgent::new(
-                LeaderReference::new(path.clone()),
-                *dt,
-                *period_ticks,
-            )),
-            AgentPlan::Follower(cfg) => Agent::Follower(Box::new(Follower::new((**cfg).clone()))),
-            AgentPlan::OpenLoop { schedule, .. } => {
-                Agent::OpenLoop(OpenLoopAgent::new(schedule.clone()))
-            }
-        }
-    }
-}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunPlan {
@@ -75,7 +31,7 @@ pub struct RunPlan {
     pub plant: PlantConfig,
     pub channel: ChannelConfig,
     /// One per node in id order, the leader first.
-    pub agents: Vec<AgentPlan>,
+    pub agents: Vec<AgentSpec>,
     pub schedule: FaultSchedule,
 }
 
@@ -189,7 +145,7 @@ impl RunPlan {
             offset_ned_m: Some([0.0; 3]),
         }];
         let mut plant_vehicles = Vec::new();
-        let mut agents = vec![AgentPlan::Leader {
+        let mut agents = vec![AgentSpec::Leader {
             path: path.clone(),
             dt,
             period_ticks: period_ticks(sc.leader.period_s, dt),
@@ -240,7 +196,7 @@ impl RunPlan {
                         VehicleKind::Auv => Medium::Underwater,
                     },
                 });
-                agents.push(AgentPlan::Follower(Box::new(follower_config(
+                agents.push(AgentSpec::Follower(Box::new(follower_config(
                     sc, v, &offsets,
                 ))));
             } else {
@@ -253,7 +209,7 @@ impl RunPlan {
                         (first_tick_at_or_after(step.at_s, dt), tau)
                     })
                     .collect();
-                agents.push(AgentPlan::OpenLoop { id: v.id, schedule });
+                agents.push(AgentSpec::OpenLoop { id: v.id, schedule });
             }
         }
 

@@ -1,0 +1,151 @@
+//! `shoal bench …`: measurements of the machinery under the simulator, each printed as a table or
+//! as ONE JSON document, [`BenchDoc`]: `{"bench", "hardware", "settings", "results", "checks",
+//! "notes"}`. The envelope, the hardware description ([`hw::Hardware`]), the latency summary
+//! ([`Percentiles`]) and the receive [`wait::Waiter`] are shared by every bench (`comm`, and the
+//! lead's `lockstep` and `channel`).
+
+pub mod comm;
+pub mod hw;
+pub mod wait;
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+pub use hw::Hardware;
+
+/// The JSON document of one `shoal bench <name> --json` run.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchDoc<R: Serialize, S: Serialize = serde_json::Value> {
+    /// `"comm"`, `"lockstep"`, `"channel"`.
+    pub bench: String,
+    pub hardware: Hardware,
+    /// How the bench was run (budgets, options, method), bench-specific.
+    pub settings: S,
+    pub results: Vec<R>,
+    /// Derived claims checked on this run's numbers (reported, never asserted).
+    pub checks: Vec<Check>,
+    /// Free-text remarks: method, skipped cases, cleaned stale resources.
+    pub notes: Vec<String>,
+}
+
+impl<R: Serialize, S: Serialize> BenchDoc<R, S> {
+    /// A document with the hardware of this machine and no checks or notes yet.
+    pub fn new(bench: &str, settings: S, results: Vec<R>) -> Self {
+        BenchDoc {
+            bench: bench.to_string(),
+            hardware: hw::detect(),
+            settings,
+            results,
+            checks: Vec::new(),
+            notes: Vec::new(),
+        }
+    }
+
+    /// Pretty JSON (one document).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+}
+
+/// A claim computed from the results, e.g. "iceoryx2 1 MiB p50 / 64 B p50 ≤ 3".
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    pub name: String,
+    /// The measured value (a ratio, a rate, ...).
+    pub value: f64,
+    /// `"<="` or `">="`.
+    pub op: String,
+    pub limit: f64,
+    pub holds: bool,
+    /// Which rows the value comes from.
+    pub detail: String,
+}
+
+impl Check {
+    pub fn at_most(name: &str, value: f64, limit: f64, detail: String) -> Self {
+        Check {
+            name: name.to_string(),
+            value,
+            op: "<=".into(),
+            limit,
+            holds: value <= limit,
+            detail,
+        }
+    }
+
+    pub fn at_least(name: &str, value: f64, limit: f64, detail: String) -> Self {
+        Check {
+            name: name.to_string(),
+            value,
+            op: ">=".into(),
+            limit,
+            holds: value >= limit,
+            detail,
+        }
+    }
+}
+
+/// p50/p90/p99/p99.9/max/mean of a histogram of nanoseconds, in microseconds. Guaranteed
+/// ordered: p50 ≤ p90 ≤ p99 ≤ p999 ≤ max.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub p50_us: f64,
+    pub p90_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+    pub mean_us: f64,
+    /// Number of recorded values.
+    pub samples: u64,
+}
+
+impl Percentiles {
+    pub fn from_ns(h: &Histogram<u64>) -> Self {
+        if h.is_empty() {
+            return Percentiles::default();
+        }
+        let us = |ns: u64| ns as f64 / 1000.0;
+        let p50 = h.value_at_quantile(0.50);
+        let p90 = h.value_at_quantile(0.90).max(p50);
+        let p99 = h.value_at_quantile(0.99).max(p90);
+        let p999 = h.value_at_quantile(0.999).max(p99);
+        let max = h.max().max(p999);
+        Percentiles {
+            p50_us: us(p50),
+            p90_us: us(p90),
+            p99_us: us(p99),
+            p999_us: us(p999),
+            max_us: us(max),
+            mean_us: h.mean() / 1000.0,
+            samples: h.len(),
+        }
+    }
+}
+
+/// A histogram for latencies in ns: 1 ns .. 100 s, 3 significant digits.
+pub fn ns_histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("static histogram bounds are valid")
+}
+
+/// CLOCK_MONOTONIC in nanoseconds. The clock is shared by all processes of a Linux machine, so a
+/// timestamp written by one process can be subtracted from one read in another (one-hop latency).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// "64 B", "1 KiB", "64 KiB", "1 MiB", or the exact byte count.
+pub fn human_bytes(n: usize) -> String {
+    if n >= 1 << 20 && n % (1 << 20) == 0 {
+        format!("{} MiB", n >> 20)
+    } else if n >= 1 << 10 && n % (1 << 10) == 0 {
+        format!("{} KiB", n >> 10)
+    } else {
+        format!("{n} B")
+    }
+}
