@@ -7,6 +7,7 @@ pub mod controller;
 pub mod follower;
 pub mod hold;
 pub mod leader;
+pub mod node;
 pub mod open_loop;
 pub mod reference;
 pub mod spec;

@@ -4,7 +4,9 @@
 use serde::{Deserialize, Serialize};
 use shoal_channel::Dof6;
 
-use crate::{Agent, Follower, FollowerConfig, LeaderAgent, LeaderPath, LeaderReference, OpenLoopAgent};
+use crate::{
+    Agent, Follower, FollowerConfig, LeaderAgent, LeaderPath, LeaderReference, OpenLoopAgent,
+};
 
 /// What one node's agent is built from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,4 +51,3 @@ impl AgentSpec {
         }
     }
 }
-

@@ -9,6 +9,8 @@
 pub mod core;
 pub mod delay;
 pub mod event;
+pub mod ipc;
+pub mod node;
 pub mod rng;
 pub mod schedule;
 pub mod time;

@@ -7,6 +7,7 @@ pub mod inline;
 pub mod mcap_out;
 pub mod metrics;
 pub mod plan;
+pub mod processes;
 pub mod record;
 pub mod reproduce;
 pub mod roster;

@@ -5,6 +5,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use shoal_orchestrator::processes::control::ChildRole;
+use shoal_orchestrator::processes::engine::Pace;
+use shoal_orchestrator::processes::roles;
 use shoal_orchestrator::run::{self, EngineKind, RunEnd, RunRequest, Stop};
 use shoal_orchestrator::scenario::Scenario;
 
@@ -25,8 +28,11 @@ enum Command {
     Run {
         /// Scenario TOML file.
         scenario: Option<PathBuf>,
-        #[arg(long, value_enum, default_value_t = EngineKind::Inline)]
+        #[arg(long, value_enum, default_value_t = EngineKind::Processes)]
         engine: EngineKind,
+        /// max (as fast as possible), realtime, or a factor such as 5x (process engine).
+        #[arg(long, default_value = "max")]
+        pace: String,
         /// Replace the scenario's seed.
         #[arg(long)]
         seed: Option<u64>,
@@ -50,6 +56,26 @@ enum Command {
     Check {
         /// Scenario TOML file.
         scenario: PathBuf,
+    },
+    /// Role: the plant process of a run (started by `shoal run`).
+    #[command(hide = true)]
+    Plant {
+        #[arg(long)]
+        run: String,
+    },
+    /// Role: the channel process of a run (started by `shoal run`).
+    #[command(hide = true)]
+    Channel {
+        #[arg(long)]
+        run: String,
+    },
+    /// Role: the agent process of node ID of a run (started by `shoal run`).
+    #[command(hide = true)]
+    Agent {
+        #[arg(long)]
+        id: u32,
+        #[arg(long)]
+        run: String,
     },
     /// Run the paper scenario under every trigger setting in both reference modes and write the
     /// paper-vs-Shoal comparison (docs/reproduction.md).
@@ -95,9 +121,17 @@ fn main() -> ExitCode {
             Err(e) => invalid(e),
         },
         Command::Reproduce { seed, out } => reproduce_command(seed, &out),
+        Command::Plant { run } => ExitCode::from(roles::main("plant", ChildRole::Plant, &run)),
+        Command::Channel { run } => {
+            ExitCode::from(roles::main("channel", ChildRole::Channel, &run))
+        }
+        Command::Agent { id, run } => {
+            ExitCode::from(roles::main("agent", ChildRole::Agent { id }, &run))
+        }
         Command::Run {
             scenario,
             engine,
+            pace,
             seed,
             duration,
             faults,
@@ -105,6 +139,10 @@ fn main() -> ExitCode {
             force,
             quiet,
         } => {
+            let pace = match Pace::parse(&pace) {
+                Ok(p) => p,
+                Err(e) => return invalid(e),
+            };
             let mut sc = match load(scenario.as_ref()) {
                 Ok(s) => s,
                 Err(code) => return code,
@@ -129,6 +167,7 @@ fn main() -> ExitCode {
             let req = RunRequest {
                 scenario: sc,
                 engine,
+                pace,
                 out,
                 force,
                 quiet,

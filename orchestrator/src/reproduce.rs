@@ -118,6 +118,7 @@ pub fn run_grid(
                         let req = RunRequest {
                             scenario: sc,
                             engine: EngineKind::Inline,
+                            pace: crate::processes::engine::Pace::Max,
                             out: None,
                             force: true,
                             quiet: true,

@@ -15,6 +15,7 @@ use shoal_agents::LeaderReference;
 use crate::inline::{self, EngineError};
 use crate::metrics::{Metrics, hardware};
 use crate::plan::RunPlan;
+use crate::processes::engine::{self as process_engine, Pace, ProcessError, ProcessOptions};
 use crate::record::{Recorder, RecorderSetup, RecorderThread};
 use crate::scenario::Scenario;
 use crate::summary;
@@ -42,6 +43,7 @@ impl EngineKind {
 pub struct RunRequest {
     pub scenario: Scenario,
     pub engine: EngineKind,
+    pub pace: Pace,
     pub out: Option<PathBuf>,
     pub force: bool,
     pub quiet: bool,
@@ -162,27 +164,49 @@ pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyho
 
     let bar =
         (!req.quiet && std::io::stderr().is_terminal()).then(|| progress_bar(plan.ticks, plan.dt));
-    let startup_s = started.elapsed().as_secs_f64();
-    let result = match req.engine {
-        EngineKind::Inline | EngineKind::Processes => inline::run(&plan, &mut recorder, |k| {
-            if let Some(b) = &bar {
-                b.set_position(k);
+    let tick_progress = |k: u64| {
+        if let Some(b) = &bar {
+            b.set_position(k);
+        }
+        !stop.requested()
+    };
+    // (loop figures, final states, start-up seconds) or how it ended early.
+    let result: Result<_, (bool, anyhow::Error)> = match req.engine {
+        EngineKind::Inline => match inline::run(&plan, &mut recorder, tick_progress) {
+            Ok((stats, states)) => Ok((
+                stats,
+                states,
+                (started.elapsed().as_secs_f64() - stats.wall_s).max(0.0),
+            )),
+            Err(EngineError::Interrupted) => Err((true, anyhow::anyhow!("interrupted"))),
+            Err(e) => Err((false, anyhow::Error::new(e))),
+        },
+        EngineKind::Processes => {
+            let opts = ProcessOptions {
+                run_id: run_id.to_string(),
+                pace: req.pace,
+                out_dir: dir.to_path_buf(),
+                scenario: sc.name.clone(),
+            };
+            match process_engine::run(&plan, &opts, &mut recorder, tick_progress) {
+                Ok(o) => Ok((o.stats, o.final_states, o.startup_s)),
+                Err(ProcessError::Interrupted) => Err((true, anyhow::anyhow!("interrupted"))),
+                Err(e) => Err((false, anyhow::Error::new(e))),
             }
-            !stop.requested()
-        }),
+        }
     };
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let (stats, final_states) = match result {
+    let (stats, final_states, startup_s) = match result {
         Ok(s) => s,
-        Err(EngineError::Interrupted) => {
+        Err((true, _)) => {
             recorder.flush().context("flushing the recording")?;
             return Ok(RunEnd::Signalled(stop.exit_code()));
         }
-        Err(e) => {
+        Err((false, e)) => {
             let _ = recorder.flush();
-            return Err(anyhow::Error::new(e));
+            return Err(e);
         }
     };
 

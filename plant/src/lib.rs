@@ -8,10 +8,12 @@
 //! - [`faults`]: per-vehicle actuator fault evaluation from the shared `FaultSchedule`.
 //! - [`core`]: [`PlantCore`], the sans-IO state machine the plant process and the inline engine
 //!   drive tick by tick.
+//! - [`node`]: the plant process, which only moves the core's inputs and outputs over iceoryx2.
 
 pub mod core;
 pub mod faults;
 pub mod model;
+pub mod node;
 pub mod rk4;
 
 pub use crate::core::{PlantConfig, PlantCore, PlantError, PlantVehicle};

@@ -1,0 +1,179 @@
+//! Running simulations on this machine: one small JSON file per process-engine run, for
+//! `shoal ps` and `shoal inject`, and for cleaning up after runs that died without doing it
+//! themselves (their iceoryx2 files are under a prefix only that run uses, so nothing else would
+//! ever remove them).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// What `shoal ps` shows about a run, rewritten by its orchestrator as it goes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunEntry {
+    pub run_id: String,
+    pub pid: u32,
+    /// `/proc/<pid>/stat` start time, so a recycled pid is not mistaken for the run.
+    pub pid_start: u64,
+    pub scenario: String,
+    pub pace: String,
+    pub out_dir: String,
+    pub ticks: u64,
+    pub dt: f64,
+    /// Last tick the recorder completed.
+    pub tick: u64,
+    pub started_unix_s: f64,
+}
+
+/// `<tmp>/shoal/runs`.
+pub fn registry_dir() -> PathBuf {
+    std::env::temp_dir().join("shoal").join("runs")
+}
+
+fn entry_path(run_id: &str) -> PathBuf {
+    registry_dir().join(format!("{run_id}.json"))
+}
+
+/// The iceoryx2 file prefix of a run (every shm object and socket starts with it).
+pub fn iox_prefix(run_id: &str) -> String {
+    format!("shoal_{run_id}_")
+}
+
+/// The iceoryx2 root folder of a run (node and service folders, event sockets). On tmpfs:
+/// many nodes starting at once are slow on disk (iceoryx2 FAQ).
+pub fn iox_root(run_id: &str) -> PathBuf {
+    PathBuf::from(format!("/dev/shm/shoal_{run_id}_root"))
+}
+
+/// Start time of a process from `/proc/<pid>/stat` (field 22), if it is alive.
+pub fn process_start(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command may contain spaces and parentheses: fields start after the last ')'.
+    let rest = stat.rsplit_once(')')?.1;
+    rest.split_whitespace().nth(19)?.parse().ok()
+}
+
+impl RunEntry {
+    pub fn alive(&self) -> bool {
+        process_start(self.pid) == Some(self.pid_start)
+    }
+
+    /// Write atomically (readers never see half a file).
+    pub fn store(&self) -> std::io::Result<()> {
+        let dir = registry_dir();
+        std::fs::create_dir_all(&dir)?;
+        let tmp = dir.join(format!(".{}.{}.tmp", self.run_id, std::process::id()));
+        std::fs::write(
+            &tmp,
+            serde_json::to_vec_pretty(self).map_err(std::io::Error::other)?,
+        )?;
+        std::fs::rename(tmp, entry_path(&self.run_id))
+    }
+}
+
+pub fn remove_entry(run_id: &str) {
+    let _ = std::fs::remove_file(entry_path(run_id));
+}
+
+/// Every registered run (alive or not).
+pub fn entries() -> Vec<RunEntry> {
+    let Ok(dir) = std::fs::read_dir(registry_dir()) else {
+        return Vec::new();
+    };
+    let mut out: Vec<RunEntry> = dir
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .filter_map(|e| std::fs::read(e.path()).ok())
+        .filter_map(|b| serde_json::from_slice(&b).ok())
+        .collect();
+    out.sort_by(|a, b| a.started_unix_s.total_cmp(&b.started_unix_s));
+    out
+}
+
+/// Remove every iceoryx2 file of a run: its shm objects and its root folder.
+pub fn remove_iox_files(run_id: &str) -> usize {
+    let prefix = iox_prefix(run_id);
+    let mut removed = 0;
+    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+        for e in dir.filter_map(|e| e.ok()) {
+            let name = e.file_name();
+            let Some(name) = name.to_str() else { continue };
+            if name.starts_with(&prefix) {
+                let p = e.path();
+                let ok = if p.is_dir() {
+                    std::fs::remove_dir_all(&p).is_ok()
+                } else {
+                    std::fs::remove_file(&p).is_ok()
+                };
+                removed += ok as usize;
+            }
+        }
+    }
+    let root = iox_root(run_id);
+    if root.exists() && std::fs::remove_dir_all(&root).is_ok() {
+        removed += 1;
+    }
+    removed
+}
+
+/// Clean up after runs whose orchestrator is gone: registered ones, and any `shoal_<id>_…`
+/// objects in /dev/shm whose run is not alive. Returns the run ids cleaned.
+pub fn clean_stale() -> Vec<String> {
+    let alive: Vec<String> = entries()
+        .into_iter()
+        .filter(RunEntry::alive)
+        .map(|e| e.run_id)
+        .collect();
+    let mut ids: Vec<String> = entries()
+        .into_iter()
+        .filter(|e| !e.alive())
+        .map(|e| e.run_id)
+        .collect();
+    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+        for e in dir.filter_map(|e| e.ok()) {
+            let name = e.file_name();
+            let Some(rest) = name.to_str().and_then(|n| n.strip_prefix("shoal_")) else {
+                continue;
+            };
+            let Some(id) = rest.split('_').next() else {
+                continue;
+            };
+            if id.len() == 8
+                && id.chars().all(|c| c.is_ascii_hexdigit())
+                && !alive.iter().any(|a| a == id)
+                && !ids.iter().any(|x| x == id)
+            {
+                ids.push(id.to_string());
+            }
+        }
+    }
+    for id in &ids {
+        remove_iox_files(id);
+        remove_entry(id);
+    }
+    ids
+}
+
+/// The registry entry of a live run, by id.
+pub fn find_live(run_id: &str) -> Option<RunEntry> {
+    entries()
+        .into_iter()
+        .find(|e| e.run_id == run_id && e.alive())
+}
+
+/// The run folder of an entry.
+pub fn out_dir(entry: &RunEntry) -> &Path {
+    Path::new(&entry.out_dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn own_process_start_is_readable_and_stable() {
+        let me = std::process::id();
+        let a = process_start(me).expect("own stat");
+        assert_eq!(process_start(me), Some(a));
+        assert_eq!(process_start(u32::MAX - 1), None);
+    }
+}
