@@ -279,7 +279,7 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
                 full,
                 &eta_full,
                 &eta_dot_full,
-                &reconstruct(last, t, &self.heard.leader),
+                &reconstruct(last, t),
             ),
         };
         let decision = self.trigger.step(k, xi_sq, s_norm * s_norm);
@@ -346,7 +346,7 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
                         continue;
                     }
                     // (η_i − δ_i) − (η̂_j − δ_j), in the receiver's own DOFs.
-                    let r = reconstruct(sample, t, &heard.leader);
+                    let r = reconstruct(sample, t);
                     let delta_j = self.offsets.get(j).copied().unwrap_or([0.0; 3]);
                     for (i, &f) in full.iter().enumerate() {
                         if is_angle(f) {

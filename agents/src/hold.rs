@@ -31,31 +31,27 @@ pub fn extrapolate_leader(est: &LeaderEstimate, t: f64) -> Reconstruction {
     r
 }
 
-/// What a node believes the sender of `sample` is doing at time t (SPEC §2 `trigger.hold`). The
-/// hold is the one the sample says its sender used, so a per-vehicle setting needs no agreement.
+/// What receivers of `sample` believe its sender's state is at time t (SPEC §2 `trigger.hold`).
+/// The hold is the one the sample says its sender used, so a per-vehicle setting needs no
+/// agreement. A `formation` sample whose sender had no leader estimate yet falls back to the
+/// zero-order hold.
 ///
-/// `formation` moves the sample with the leader: η̂ = η̂₀(t) + δ + e_η(t_k), where e_η(t_k) =
-/// η(t_k) − η̂₀(t_k) − δ is the slot deviation the sender had with the leader estimate the sample
-/// carries, and η̂₀(t) is the *freshest* leader estimate the reconstructing node holds – its own
-/// (`leader_now`) or the carried one, whichever is younger. Receivers ingest the carried estimate,
-/// so a node without any leader link still has it, and sender and receivers differ only by how
-/// stale their leader estimates are (a broadcast period plus a delay). Extrapolating the carried
-/// estimate alone, as SPEC §2 reads literally, makes the hold drift with the cubic term of the
-/// path (≈ 3 m after 10 s on the paper's sine) and re-triggers every ~10 s for nothing: 65–154
-/// triggers per follower instead of 2–80 (see `docs/reproduction.md`). A `formation` sample
-/// whose sender had no leader estimate yet falls back to the zero-order hold.
-pub fn reconstruct(sample: &StateSample, t: f64, leader_now: &LeaderEstimate) -> Reconstruction {
+/// `formation` extrapolates the leader estimate the sample *carries*, never the receiver's own,
+/// so the sender computes exactly what every receiver reconstructs and its trigger bounds their
+/// error. That costs re-triggers when the carried estimate's second-order extrapolation drifts
+/// from the path (every ~10 s on the paper's sine), and those re-triggers are what carries fresh
+/// leader information to nodes without a leader link. Moving samples with the receiver's fresher
+/// estimate instead triggers far less on the fully connected paper scenario (2–80 against
+/// 65–154 per follower) but starves a sparse graph: a node whose neighbours never re-trigger
+/// tracks a leader estimate extrapolated for minutes and diverges (measured on
+/// `scenarios/swarm8-consensus-circle.toml`; see docs/decisions.md).
+pub fn reconstruct(sample: &StateSample, t: f64) -> Reconstruction {
     let hold = Hold::from_code(sample.hold).unwrap_or(Hold::Zoh);
     match hold {
         Hold::Formation if sample.leader.is_valid() => {
-            // The offset δ cancels: η̂ = η(t_k) + [η̂₀(t) − η̂₀^sample(t_k)], angles wrapped.
-            let freshest = if leader_now.is_valid() && leader_now.t_origin > sample.leader.t_origin
-            {
-                leader_now
-            } else {
-                &sample.leader
-            };
-            let now = extrapolate_leader(freshest, t);
+            // η̂ = η̂₀(t) + δ + e_η(t_k) with e_η(t_k) = η(t_k) − η̂₀(t_k) − δ: the offset δ cancels,
+            // leaving the sample moved along with the sender's own leader estimate.
+            let now = extrapolate_leader(&sample.leader, t);
             let then = extrapolate_leader(&sample.leader, sample.t_sent);
             let mut r = Reconstruction {
                 eta: [0.0; 6],
@@ -124,7 +120,7 @@ mod tests {
     fn every_hold_is_exact_at_the_sample_time() {
         for hold in [Hold::Zoh, Hold::Predictive, Hold::Formation] {
             let s = sample(hold, leader());
-            let r = reconstruct(&s, s.t_sent, &LeaderEstimate::NONE);
+            let r = reconstruct(&s, s.t_sent);
             for i in 0..6 {
                 assert!((r.eta[i] - s.eta[i]).abs() < 1e-12, "{hold:?}");
                 assert!((r.eta_dot[i] - s.eta_dot[i]).abs() < 1e-12, "{hold:?}");
@@ -135,15 +131,11 @@ mod tests {
     #[test]
     fn holds_move_as_specified() {
         let t = 4.0;
-        let z = reconstruct(&sample(Hold::Zoh, leader()), t, &LeaderEstimate::NONE);
+        let z = reconstruct(&sample(Hold::Zoh, leader()), t);
         assert_eq!(z.eta[0], 10.0);
-        let p = reconstruct(
-            &sample(Hold::Predictive, leader()),
-            t,
-            &LeaderEstimate::NONE,
-        );
+        let p = reconstruct(&sample(Hold::Predictive, leader()), t);
         assert!((p.eta[0] - 12.0).abs() < 1e-12 && (p.eta[1] - 6.0).abs() < 1e-12);
-        let f = reconstruct(&sample(Hold::Formation, leader()), t, &LeaderEstimate::NONE);
+        let f = reconstruct(&sample(Hold::Formation, leader()), t);
         let l = leader();
         let shift = |i: usize| {
             let at = |tt: f64| {
@@ -156,33 +148,7 @@ mod tests {
         assert!((f.eta[1] - (5.0 + shift(1))).abs() < 1e-12);
         assert!((f.eta_dot[1] - (0.5 - 0.1 * 2.0)).abs() < 1e-12);
         // Without a leader estimate the formation hold degrades to the zero-order hold.
-        let no_leader = reconstruct(&sample(Hold::Formation, LeaderEstimate::NONE), t, &leader());
+        let no_leader = reconstruct(&sample(Hold::Formation, LeaderEstimate::NONE), t);
         assert_eq!(no_leader.eta, z.eta);
-    }
-
-    #[test]
-    fn formation_hold_follows_the_fresher_leader_estimate() {
-        let carried = leader();
-        // A fresher estimate of the same leader, which has since turned: the reconstruction moves
-        // with it, not with the carried estimate's extrapolation.
-        let mut fresh = leader();
-        fresh.t_origin = 3.5;
-        fresh.eta = [66.0, 2.5, 0.0, 0.0, 0.0, 0.25];
-        fresh.eta_dot = [3.0, 0.5, 0.0, 0.0, 0.0, 0.0];
-        fresh.eta_ddot = [0.0; 6];
-        let s = sample(Hold::Formation, carried);
-        let t = 4.0;
-        let r = reconstruct(&s, t, &fresh);
-        let then = extrapolate_leader(&carried, s.t_sent);
-        let now = extrapolate_leader(&fresh, t);
-        assert!((r.eta[0] - (s.eta[0] + now.eta[0] - then.eta[0])).abs() < 1e-12);
-        assert!((r.eta_dot[1] - (s.eta_dot[1] + now.eta_dot[1] - then.eta_dot[1])).abs() < 1e-12);
-        // An older estimate than the carried one is ignored.
-        let mut stale = leader();
-        stale.t_origin = 0.5;
-        assert_eq!(
-            reconstruct(&s, t, &stale),
-            reconstruct(&s, t, &LeaderEstimate::NONE)
-        );
     }
 }

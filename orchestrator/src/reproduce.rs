@@ -411,15 +411,19 @@ fn notes(s: &mut String, results: &[(Setting, Outcome)]) {
     let trig: Vec<u64> = paper.followers.iter().map(|f| f.triggers).collect();
     let _ = writeln!(
         s,
-        "- **Triggers.** {}–{} per follower instead of the paper's 28–34, almost all in the first seconds while the \
-         followers converge; after that the formation hold predicts each vehicle to within σ and hardly any sample is \
-         needed. No hold gives the paper's steady ~26 s intervals: the zero-order hold re-triggers about once a second \
-         at 3 m/s (the paper's own hold, ≈ 840 triggers), the predictive hold every few seconds on the sine's curvature. \
-         The formation hold moves a sample with the freshest leader estimate the *reconstructing* node holds; \
-         extrapolating only the estimate the sample carries (SPEC §2 read literally) drifts with the path's third \
-         derivative and re-triggers every ~10 s (65–154 triggers, 98.8 %, measured once; see docs/decisions.md).",
+        "- **Triggers.** {}–{} per follower instead of the paper's 28–34 (reduction {} against the paper's 99.6 %). \
+         After the first seconds the formation hold re-triggers because the second-order extrapolation of the leader \
+         estimate a sample carries drifts from the sine with its third derivative (A ω³ = 0.02 m/s³): ‖ξ‖² reaches \
+         σ ≈ γ/α = 10 after about 10 s. The zero-order hold (the paper's own) re-triggers about once a second at 3 m/s, \
+         the predictive hold every few seconds on the sine's curvature. Moving samples with the receiver's fresher \
+         leader estimate would trigger far less here but starves sparse graphs of leader information \
+         (docs/decisions.md), so Shoal keeps SPEC's hold and reports the shortfall.",
         trig.iter().min().copied().unwrap_or(0),
-        trig.iter().max().copied().unwrap_or(0)
+        trig.iter().max().copied().unwrap_or(0),
+        paper
+            .communication
+            .reduction
+            .map_or_else(|| "–".into(), |r| format!("{:.2} %", 100.0 * r))
     );
     let usv2 = fault(paper, 2).and_then(|f| f.lambda_hat_after);
     let nocur = find(results, "leader / dynamic / formation, no current");
@@ -457,6 +461,7 @@ fn notes(s: &mut String, results: &[(Setting, Outcome)]) {
          and the run diverges: 6 of 20 seeds of this scenario and 4 of 40 seeds of a single USV with perfect links \
          (measured). Shoal also requires ‖e_v‖ and K‖e_η‖ inside the dead-zone; then 20/20 and 40/40 run (docs/decisions.md)."
     );
+    let cf = find(results, "consensus / dynamic / formation");
     let cz = find(results, "consensus / dynamic / zoh")
         .and_then(|m| m.followers.iter().filter_map(|f| f.rmse_m).reduce(f64::max));
     let cp = find(results, "consensus / periodic / zoh")
@@ -467,11 +472,30 @@ fn notes(s: &mut String, results: &[(Setting, Outcome)]) {
         .map(|(_, o)| o);
     let _ = writeln!(
         s,
-        "- **Consensus mode** is where samples enter the control law. With the formation hold it matches leader mode. With \
-         the zero-order hold each neighbour is seen where it was a delay ago, so the whole formation settles behind the \
+        "- **Consensus mode** is where samples enter the control law. With the formation hold each neighbour is seen \
+         within what its trigger allows (‖ξ‖² < σ), and that error now moves the receiver: RMSE {}–{} m with the dynamic \
+         trigger ({}), the paper's order of magnitude, fault peaks of {} / {} m, and λ̂ of USV 2 reaches {} (true 0.75), probably because the larger, varying errors give the gradient \
+         the excitation it lacks in leader mode. With the zero-order hold each neighbour is seen where it was a delay ago, so the whole formation settles behind the \
          leader by about (number of neighbours) × speed × delay: RMSE {} m with the dynamic trigger and still {} m with \
          10 Hz periodic sampling – sampling faster does not remove a delay. The predictive hold feeds each neighbour's \
          velocity back 0.1–1.2 s late into a loop with K_s = 10 s⁻¹ and oscillates: {}.",
+        f(
+            cf.and_then(|m| m.followers.iter().filter_map(|x| x.rmse_m).reduce(f64::min)),
+            2
+        ),
+        f(
+            cf.and_then(|m| m.followers.iter().filter_map(|x| x.rmse_m).reduce(f64::max)),
+            2
+        ),
+        cf.and_then(|m| m.communication.reduction)
+            .map_or_else(|| "–".into(), |r| format!("{:.2} %", 100.0 * r)),
+        f(cf.and_then(|m| fault(m, 2)).and_then(|x| x.peak_error_m), 2),
+        f(cf.and_then(|m| fault(m, 4)).and_then(|x| x.peak_error_m), 2),
+        f(
+            cf.and_then(|m| fault(m, 2))
+                .and_then(|x| x.lambda_hat_after),
+            3
+        ),
         f(cz, 1),
         f(cp, 1),
         match pred {
