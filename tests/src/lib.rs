@@ -81,3 +81,130 @@ pub fn describe(out: &Output) -> String {
         String::from_utf8_lossy(&out.stderr)
     )
 }
+
+/// A `shoal run` started in the background, with its run id (the first line it prints).
+pub struct Background {
+    pub child: std::process::Child,
+    pub run_id: String,
+    stdout: std::sync::mpsc::Receiver<String>,
+}
+
+impl Background {
+    /// Start `shoal ARGS` and wait (up to 10 s) for its `run <id>` line.
+    pub fn start(args: &[&str]) -> Self {
+        use std::io::BufRead;
+        let mut child = Command::new(shoal_bin())
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start shoal {args:?}: {e}"));
+        let out = child.stdout.take().expect("piped stdout");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let first = rx
+            .recv_timeout(Duration::from_secs(10))
+            .unwrap_or_else(|_| panic!("shoal {args:?} printed no run id"));
+        let run_id = first
+            .strip_prefix("run ")
+            .unwrap_or_else(|| panic!("first line is not the run id: {first}"))
+            .to_string();
+        Self {
+            child,
+            run_id,
+            stdout: rx,
+        }
+    }
+
+    /// Wait for the process to end (at most `deadline`), returning its exit code and stderr.
+    pub fn wait(mut self, deadline: Duration) -> (Option<i32>, String, String) {
+        use std::io::Read;
+        let start = Instant::now();
+        let status = loop {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                break s;
+            }
+            if start.elapsed() > deadline {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                panic!("shoal run {} did not end within {deadline:?}", self.run_id);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let mut err = String::new();
+        if let Some(mut e) = self.child.stderr.take() {
+            let _ = e.read_to_string(&mut err);
+        }
+        let out: Vec<String> = self.stdout.try_iter().collect();
+        (status.code(), err, out.join("\n"))
+    }
+
+    pub fn signal(&self, sig: i32) {
+        let pid = self.child.id() as i32;
+        // The test's own child: kill(2) is the whole point.
+        let ok = Command::new("kill")
+            .arg(format!("-{sig}"))
+            .arg(pid.to_string())
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "kill -{sig} {pid} failed");
+    }
+}
+
+/// Processes whose command line names `--run <id>` (the children of that run), as (pid, argv).
+pub fn run_children(run_id: &str) -> Vec<(u32, Vec<String>)> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in dir.filter_map(|e| e.ok()) {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let argv: Vec<String> = raw
+            .split(|&b| b == 0)
+            .filter(|a| !a.is_empty())
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if argv.windows(2).any(|w| w[0] == "--run" && w[1] == run_id) {
+            // A zombie has an empty cmdline, so this only sees live ones.
+            out.push((pid, argv));
+        }
+    }
+    out
+}
+
+/// Entries in /dev/shm that belong to run `run_id`.
+pub fn shm_entries(run_id: &str) -> Vec<String> {
+    let prefix = format!("shoal_{run_id}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter_map(|e| e.file_name().into_string().ok())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Poll `cond` every 20 ms for at most `deadline`.
+pub fn eventually(deadline: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < deadline {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    cond()
+}

@@ -223,6 +223,24 @@ pub fn run(
     mut progress: impl FnMut(u64) -> bool,
 ) -> Result<ProcessOutcome, ProcessError> {
     let setup_started = Instant::now();
+    // Register before creating any file, so a concurrent start-up's clean-up leaves ours alone.
+    let entry = RunEntry {
+        run_id: opts.run_id.clone(),
+        pid: std::process::id(),
+        pid_start: registry::process_start(std::process::id()).unwrap_or(0),
+        scenario: opts.scenario.clone(),
+        pace: opts.pace.label(),
+        out_dir: opts.out_dir.display().to_string(),
+        ticks: plan.ticks,
+        dt: plan.dt,
+        tick: 0,
+        started_unix_s: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
+    };
+    entry.store().map_err(|e| {
+        ProcessError::Failed(format!("{}: {e}", registry::registry_dir().display()))
+    })?;
     registry::clean_stale();
     let prefix = registry::iox_prefix(&opts.run_id);
     let root = registry::iox_root(&opts.run_id);
@@ -254,6 +272,7 @@ pub fn run(
             &mut sup,
             recorder,
             setup_started,
+            entry,
             &mut progress,
         );
         shut_down(&mut sup.children, Duration::from_millis(300));
@@ -313,6 +332,7 @@ fn drive(
     sup: &mut Supervisor<'_>,
     recorder: &mut RecorderThread,
     setup_started: Instant,
+    mut entry: RunEntry,
     progress: &mut impl FnMut(u64) -> bool,
 ) -> Result<ProcessOutcome, ProcessError> {
     let plan = sup.plan;
@@ -356,20 +376,6 @@ fn drive(
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    let entry = RunEntry {
-        run_id: sup.opts.run_id.clone(),
-        pid: std::process::id(),
-        pid_start: registry::process_start(std::process::id()).unwrap_or(0),
-        scenario: sup.opts.scenario.clone(),
-        pace: sup.opts.pace.label(),
-        out_dir: sup.opts.out_dir.display().to_string(),
-        ticks,
-        dt,
-        tick: 0,
-        started_unix_s: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64()),
-    };
     let _ = entry.store();
     let startup_s = setup_started.elapsed().as_secs_f64();
 
@@ -398,7 +404,6 @@ fn drive(
     let mut last_progress = Instant::now();
     let mut last_status = Instant::now();
     let mut pending_spawns: VecDeque<(u64, u32)> = VecDeque::new();
-    let mut entry = entry;
 
     loop {
         // Grants: ahead of the recorder by at most a window; paced runs follow the wall clock.
@@ -409,7 +414,12 @@ fn drive(
                 ((loop_started.elapsed().as_secs_f64() * f / dt) as u64 + 1).min(limit)
             }
         };
-        if target >= granted + window / 2 || target == limit {
+        // At full pace re-grant in half windows (one message per ~500 ticks); paced, every tick.
+        let due = match sup.opts.pace {
+            Pace::Max => target >= granted + window / 2 || target == limit,
+            Pace::Scaled(_) => target > granted,
+        };
+        if due {
             grant(target, &mut granted, &mut plant_waker)?;
         }
 

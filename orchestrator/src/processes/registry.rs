@@ -116,13 +116,10 @@ pub fn remove_iox_files(run_id: &str) -> usize {
 }
 
 /// Clean up after runs whose orchestrator is gone: registered ones, and any `shoal_<id>_…`
-/// objects in /dev/shm whose run is not alive. Returns the run ids cleaned.
+/// objects in /dev/shm whose run is not alive. Returns the run ids cleaned. A run registers
+/// before it creates any file, and each candidate is checked against its own entry right before
+/// removal, so a run starting concurrently is never mistaken for a dead one.
 pub fn clean_stale() -> Vec<String> {
-    let alive: Vec<String> = entries()
-        .into_iter()
-        .filter(RunEntry::alive)
-        .map(|e| e.run_id)
-        .collect();
     let mut ids: Vec<String> = entries()
         .into_iter()
         .filter(|e| !e.alive())
@@ -139,18 +136,25 @@ pub fn clean_stale() -> Vec<String> {
             };
             if id.len() == 8
                 && id.chars().all(|c| c.is_ascii_hexdigit())
-                && !alive.iter().any(|a| a == id)
                 && !ids.iter().any(|x| x == id)
             {
                 ids.push(id.to_string());
             }
         }
     }
+    ids.retain(|id| !entry_alive(id));
     for id in &ids {
         remove_iox_files(id);
         remove_entry(id);
     }
     ids
+}
+
+fn entry_alive(run_id: &str) -> bool {
+    std::fs::read(entry_path(run_id))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<RunEntry>(&b).ok())
+        .is_some_and(|e| e.alive())
 }
 
 /// The registry entry of a live run, by id.

@@ -1,0 +1,357 @@
+//! The process engine end to end (issue: plant, channel and one agent process per vehicle over
+//! iceoryx2): bit-identical traces against the inline engine, one process per role, supervision
+//! of dead children and signals, clean-up, concurrent runs, scripted agent crashes.
+
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use shoal_tests::{
+    Background, describe, eventually, metrics, repo_path, run_children, shm_entries, shoal,
+};
+
+/// These tests start a dozen processes each; on two cores they take turns.
+static HEAVY: Mutex<()> = Mutex::new(());
+
+fn lock() -> std::sync::MutexGuard<'static, ()> {
+    HEAVY.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn digest(dir: &Path, scenario: Option<&str>, engine: &str, extra: &[&str]) -> String {
+    let mut args = vec!["run"];
+    if let Some(s) = scenario {
+        args.push(s);
+    }
+    let out_s = dir.to_str().expect("path");
+    args.extend_from_slice(&["--engine", engine, "--quiet", "--out", out_s]);
+    args.extend_from_slice(extra);
+    let out = shoal(&args, Duration::from_secs(180));
+    assert!(out.status.success(), "{}", describe(&out));
+    metrics(dir)["trace_digest"]
+        .as_str()
+        .expect("digest")
+        .to_string()
+}
+
+#[test]
+fn process_engine_trace_equals_inline_on_three_scenarios() {
+    let _g = lock();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let swarm = repo_path("scenarios/swarm8-consensus-circle.toml");
+    let waypoints = repo_path("scenarios/waypoints-leader.toml");
+    let cases: [(&str, Option<&Path>); 3] = [
+        ("paper", None),
+        ("swarm8", Some(&swarm)),
+        ("waypoints", Some(&waypoints)),
+    ];
+    for (name, file) in cases {
+        let f = file.map(|p| p.to_str().expect("path"));
+        let inline = digest(&tmp.path().join(format!("{name}-inline")), f, "inline", &[]);
+        let procs = digest(
+            &tmp.path().join(format!("{name}-processes")),
+            f,
+            "processes",
+            &[],
+        );
+        assert_eq!(
+            inline, procs,
+            "{name}: the process engine's trace differs from the inline engine's"
+        );
+        let m = metrics(&tmp.path().join(format!("{name}-processes")));
+        assert_eq!(m["engine"], "processes");
+        // Same recording, byte for byte.
+        for file in ["trajectory.csv", "events.csv"] {
+            let a = std::fs::read(tmp.path().join(format!("{name}-inline")).join(file))
+                .expect("inline file");
+            let b = std::fs::read(tmp.path().join(format!("{name}-processes")).join(file))
+                .expect("process file");
+            assert!(a == b, "{name}: {file} differs between the engines");
+        }
+    }
+    // The swarm scenario has 8 followers, consensus mode, a circle, and an agent_crash with a
+    // restart: that part of the trace came from a real SIGKILL and a fresh process.
+    let m = metrics(&tmp.path().join("swarm8-processes"));
+    assert!(m["followers"].as_array().map_or(0, Vec::len) >= 8);
+}
+
+#[test]
+fn one_process_per_role_and_sigint_cleans_up() {
+    let _g = lock();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let out = tmp.path().join("run");
+    let run = Background::start(&[
+        "run",
+        "--pace",
+        "5x",
+        "--quiet",
+        "--out",
+        out.to_str().expect("path"),
+    ]);
+    let id = run.run_id.clone();
+    // plant + channel + the leader's and five followers' agents.
+    assert!(
+        eventually(Duration::from_secs(10), || run_children(&id).len() == 8),
+        "expected 8 children, saw {:?}",
+        run_children(&id)
+    );
+    let roles: Vec<String> = run_children(&id)
+        .iter()
+        .map(|(_, argv)| argv.get(1).cloned().unwrap_or_default())
+        .collect();
+    assert_eq!(
+        roles.iter().filter(|r| *r == "agent").count(),
+        6,
+        "{roles:?}"
+    );
+    assert!(
+        roles.contains(&"plant".into()) && roles.contains(&"channel".into()),
+        "{roles:?}"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    run.signal(2);
+    let t0 = Instant::now();
+    let (code, stderr, _) = run.wait(Duration::from_secs(5));
+    assert_eq!(code, Some(130), "SIGINT exits 130: {stderr}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(2),
+        "took {:?}",
+        t0.elapsed()
+    );
+    assert!(
+        run_children(&id).is_empty(),
+        "children left: {:?}",
+        run_children(&id)
+    );
+    assert!(
+        shm_entries(&id).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_entries(&id)
+    );
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).expect("partial recording");
+    assert!(
+        traj.lines().count() > 6,
+        "the recording up to the interrupt is there"
+    );
+}
+
+#[test]
+fn sigterm_exits_143_and_cleans_up() {
+    let _g = lock();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let run = Background::start(&[
+        "run",
+        "--pace",
+        "5x",
+        "--quiet",
+        "--out",
+        tmp.path().join("r").to_str().expect("path"),
+    ]);
+    let id = run.run_id.clone();
+    assert!(eventually(Duration::from_secs(10), || run_children(&id)
+        .len()
+        == 8));
+    run.signal(15);
+    let (code, stderr, _) = run.wait(Duration::from_secs(5));
+    assert_eq!(code, Some(143), "{stderr}");
+    assert!(run_children(&id).is_empty() && shm_entries(&id).is_empty());
+}
+
+/// SIGKILL one child of a running simulation and check the orchestrator's reaction.
+fn kill_child(role: &str, agent_id: Option<&str>, expect_in_error: &str) {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let out = tmp.path().join("run");
+    let run = Background::start(&[
+        "run",
+        "--pace",
+        "5x",
+        "--quiet",
+        "--out",
+        out.to_str().expect("path"),
+    ]);
+    let id = run.run_id.clone();
+    assert!(
+        eventually(Duration::from_secs(10), || run_children(&id).len() == 8),
+        "{:?}",
+        run_children(&id)
+    );
+    std::thread::sleep(Duration::from_millis(700));
+    let victim = run_children(&id)
+        .into_iter()
+        .find(|(_, argv)| {
+            argv.get(1).map(String::as_str) == Some(role)
+                && agent_id.is_none_or(|a| argv.windows(2).any(|w| w[0] == "--id" && w[1] == a))
+        })
+        .unwrap_or_else(|| panic!("no {role} process"))
+        .0;
+    let ok = std::process::Command::new("kill")
+        .args(["-9", &victim.to_string()])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "kill -9 {victim}");
+    let t0 = Instant::now();
+    let (code, stderr, _) = run.wait(Duration::from_secs(10));
+    let took = t0.elapsed();
+    assert_eq!(code, Some(3), "a dead child is a runtime failure: {stderr}");
+    assert!(took < Duration::from_secs(2), "exit took {took:?}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one line: {stderr}");
+    assert!(
+        lines[0].starts_with("error: ") && lines[0].contains(expect_in_error),
+        "{stderr}"
+    );
+    assert!(lines[0].contains("SIGKILL"), "{stderr}");
+    assert!(
+        run_children(&id).is_empty(),
+        "children left: {:?}",
+        run_children(&id)
+    );
+    assert!(
+        shm_entries(&id).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_entries(&id)
+    );
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).expect("partial trajectory.csv");
+    let rows = traj.lines().count();
+    assert!(
+        rows > 6 && rows % 6 == 1,
+        "complete ticks only: {rows} lines"
+    );
+}
+
+#[test]
+fn sigkill_of_the_plant_ends_the_run_cleanly() {
+    let _g = lock();
+    kill_child("plant", None, "plant");
+}
+
+#[test]
+fn sigkill_of_the_channel_ends_the_run_cleanly() {
+    let _g = lock();
+    kill_child("channel", None, "channel");
+}
+
+#[test]
+fn sigkill_of_an_agent_ends_the_run_cleanly() {
+    let _g = lock();
+    kill_child("agent", Some("3"), "agent 3 (AUV 3)");
+}
+
+#[test]
+fn three_runs_at_once_each_equal_their_inline_run() {
+    let _g = lock();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let seeds = ["11", "12", "13"];
+    let runs: Vec<Background> = seeds
+        .iter()
+        .map(|s| {
+            let dir = tmp.path().join(format!("p{s}"));
+            Background::start(&[
+                "run",
+                "--quiet",
+                "--duration",
+                "300",
+                "--seed",
+                s,
+                "--out",
+                dir.to_str().expect("path"),
+            ])
+        })
+        .collect();
+    for r in runs {
+        let id = r.run_id.clone();
+        let (code, stderr, _) = r.wait(Duration::from_secs(120));
+        assert_eq!(code, Some(0), "{stderr}");
+        assert!(shm_entries(&id).is_empty());
+    }
+    for s in seeds {
+        let inline = digest(
+            &tmp.path().join(format!("i{s}")),
+            None,
+            "inline",
+            &["--duration", "300", "--seed", s],
+        );
+        let procs = metrics(&tmp.path().join(format!("p{s}")))["trace_digest"]
+            .as_str()
+            .expect("digest")
+            .to_string();
+        assert_eq!(inline, procs, "seed {s}");
+    }
+}
+
+#[test]
+fn scripted_agent_crash_and_restart_rejoin_the_formation() {
+    let _g = lock();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let faults = tmp.path().join("crash.toml");
+    std::fs::write(
+        &faults,
+        "[[fault]]\nat_s = 100.0\ntarget = \"USV 1\"\nkind = \"agent_crash\"\n\n\
+         [[fault]]\nat_s = 110.0\ntarget = \"USV 1\"\nkind = \"agent_restart\"\n",
+    )
+    .expect("write faults");
+    let f = faults.to_str().expect("path");
+    let procs = digest(
+        &tmp.path().join("p"),
+        None,
+        "processes",
+        &["--duration", "250", "--faults", f],
+    );
+    let inline = digest(
+        &tmp.path().join("i"),
+        None,
+        "inline",
+        &["--duration", "250", "--faults", f],
+    );
+    assert_eq!(
+        procs, inline,
+        "the crash and restart happen at the same ticks in both engines"
+    );
+    let m = metrics(&tmp.path().join("p"));
+    let crash = m["faults"]
+        .as_array()
+        .and_then(|f| f.iter().find(|x| x["kind"] == "agent_crash"))
+        .expect("crash fault");
+    assert_eq!(crash["target"], 1);
+    // Drifting on τ = 0 for 10 s, then back in its slot.
+    assert!(
+        crash["peak_error_m"].as_f64().expect("peak") > 1.0,
+        "{crash}"
+    );
+    let usv1 = m["followers"]
+        .as_array()
+        .and_then(|f| f.iter().find(|x| x["id"] == 1))
+        .expect("USV 1");
+    assert_eq!(usv1["crashed_at_s"], 100.0);
+    let traj =
+        std::fs::read_to_string(tmp.path().join("p").join("trajectory.csv")).expect("trajectory");
+    let last_err: f64 = traj
+        .lines()
+        .filter(|l| l.split(',').nth(1) == Some("1"))
+        .filter_map(|l| l.split(',').nth(26).and_then(|c| c.parse().ok()))
+        .next_back()
+        .expect("USV 1 rows");
+    assert!(
+        last_err < 0.05,
+        "USV 1 is back in its slot at the end: error {last_err} m"
+    );
+    let events = std::fs::read_to_string(tmp.path().join("p").join("events.csv")).expect("events");
+    assert!(
+        events
+            .lines()
+            .any(|l| l.contains("fault_start") && l.contains("agent_crash"))
+    );
+    assert!(
+        events
+            .lines()
+            .any(|l| l.contains("fault_start") && l.contains("agent_restart"))
+    );
+}
+
+#[test]
+fn a_role_started_by_hand_exits_2_within_a_second() {
+    let t0 = Instant::now();
+    let out = shoal(&["plant", "--run", "deadbeef"], Duration::from_secs(5));
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(t0.elapsed() < Duration::from_millis(1500));
+    assert!(String::from_utf8_lossy(&out.stderr).starts_with("error: "));
+}
