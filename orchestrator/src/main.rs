@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use shoal_orchestrator::bench;
 use shoal_orchestrator::processes::control::ChildRole;
 use shoal_orchestrator::processes::engine::Pace;
 use shoal_orchestrator::processes::roles;
@@ -57,6 +58,18 @@ enum Command {
         /// Scenario TOML file.
         scenario: PathBuf,
     },
+    /// Benchmarks: the communication path, the lockstep, the channel. Prints a table, or one JSON
+    /// document with --json.
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+    /// Role: the far end of a `shoal bench comm` measurement.
+    #[command(hide = true, name = "bench-peer")]
+    BenchPeer {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// Role: the plant process of a run (started by `shoal run`).
     #[command(hide = true)]
     Plant {
@@ -85,6 +98,22 @@ enum Command {
         /// Markdown file to write.
         #[arg(long, default_value = "docs/reproduction.md")]
         out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// Latency and throughput of iceoryx2 against a Unix socket and crossbeam, 64 B to 1 MiB.
+    Comm {
+        /// One JSON document instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// A short run (< 20 s) for tests.
+        #[arg(long)]
+        quick: bool,
+        /// Also place the two ends on the same core and on different cores.
+        #[arg(long)]
+        pin: bool,
     },
 }
 
@@ -121,6 +150,10 @@ fn main() -> ExitCode {
             Err(e) => invalid(e),
         },
         Command::Reproduce { seed, out } => reproduce_command(seed, &out),
+        Command::BenchPeer { args } => {
+            ExitCode::from(bench::comm::peer_main(&args).clamp(0, 255) as u8)
+        }
+        Command::Bench { what } => bench_command(what),
         Command::Plant { run } => ExitCode::from(roles::main("plant", ChildRole::Plant, &run)),
         Command::Channel { run } => {
             ExitCode::from(roles::main("channel", ChildRole::Channel, &run))
@@ -255,4 +288,42 @@ fn reproduce_command(seed: u64, out: &std::path::Path) -> ExitCode {
         runs.display()
     );
     ExitCode::SUCCESS
+}
+
+fn bench_command(what: BenchWhat) -> ExitCode {
+    use std::io::IsTerminal;
+    let stop = match Stop::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(3);
+        }
+    };
+    match what {
+        BenchWhat::Comm { json, quick, pin } => {
+            let opts = bench::comm::CommOpts {
+                quick,
+                pin,
+                progress: !json && std::io::stderr().is_terminal(),
+                ..Default::default()
+            };
+            match bench::comm::run_until(&opts, &|| !stop.requested()) {
+                Ok(report) => {
+                    if json {
+                        println!("{}", report.to_json());
+                    } else {
+                        print!("{}", report.table());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) if e.is::<bench::comm::Interrupted>() => {
+                    ExitCode::from(stop.exit_code() as u8)
+                }
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(3)
+                }
+            }
+        }
+    }
 }

@@ -25,16 +25,26 @@
 //!   dropped right after its header is read. The project's own messages (`VehicleState`,
 //!   `Delivery`) go over typed services. `hybrid` and `blocking` receivers block on an iceoryx2
 //!   event listener; their senders `notify()` after every send.
+//! * UDS: one `UnixStream`, blocking `write_all` / `read` of whole frames (`wait` is always
+//!   `blocking`). crossbeam: `bounded` channels between two threads; byte payloads move as owned
+//!   `Box<[u8]>` (zero copy; each end writes only its own buffers, as an iceoryx2 publisher writes
+//!   only its own chunks), typed messages by value. crossbeam's `recv_timeout` (its `blocking`)
+//!   spins briefly before parking, so cross-core it is bimodal.
+//! * `1cpu` / `same_cpu_fraction`: the share of round trips with both ends on one CPU
+//!   (`sched_getcpu`), which tells where an `unpinned` case really ran.
 //!
 //! # Hygiene
 //! Per run: iceoryx2 prefix `shoal_bench_<pid>_`, root `/dev/shm/shoal_bench_<pid>_root/`,
-//! signal handling disabled, log level Error. Every wait has a deadline ([`WAIT_DEADLINE`]); a
-//! child that dies or goes silent is named in the error, killed and reaped. Everything under the
+//! signal handling disabled, log level Error. Every wait has a deadline ([`WAIT_DEADLINE`], and
+//! the peer's liveness is checked after every 100 ms of silence); a child that dies or goes silent
+//! is named in the error, killed and reaped; a child whose initiator dies is killed by the kernel
+//! (`PR_SET_PDEATHSIG`). Everything under the
 //! prefix is removed at the end (also on errors), and stale files of dead bench runs are removed at
 //! start.
 
-use std::fmt::Debug;
-use std::io::{Read, Write};
+mod ends;
+
+use std::io::Read;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -42,19 +52,15 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail, ensure};
-use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use hdrhistogram::Histogram;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde::Serialize;
-use shoal_channel::{Delivery, LeaderEstimate, StateSample, VehicleState};
 
 use super::hw::{self, AffinityGuard};
-use super::wait::{WaitError, WaitStrategy, WakeCounts, Waiter};
-use super::{BenchDoc, Check, Percentiles, human_bytes, monotonic_ns, ns_histogram};
+use super::wait::{WaitStrategy, WakeCounts};
+use super::{BenchDoc, Check, Percentiles, human_bytes, ns_histogram};
+use ends::*;
+pub use ends::{DeliveryFrame, Frame, Header, StateFrame};
 
 /// Frames per throughput batch, and the subscriber buffer / channel capacity that holds them.
 pub const BATCH: usize = 8;
@@ -139,7 +145,7 @@ pub struct CommResult {
     /// `[initiator, peer]` CPUs when pinned.
     pub cpus: Option<[usize; 2]>,
     pub touch: bool,
-    /// Bytes per frame (for typed messages: the message plus the 40-byte bench header).
+    /// Bytes per frame (for typed messages: the message plus the 48-byte bench header).
     pub payload_bytes: usize,
     /// `bytes`, `VehicleState`, `Delivery`.
     pub message_type: String,
@@ -151,6 +157,9 @@ pub struct CommResult {
     pub round_trip: Percentiles,
     /// Measured round trips (after warm-up).
     pub iterations: u64,
+    /// Fraction of those round trips in which both ends ran on the same CPU (observed with
+    /// `sched_getcpu`; tells where an `unpinned` case actually ran).
+    pub same_cpu_fraction: f64,
     /// Streaming throughput, frames per second (one direction).
     pub msgs_per_s: f64,
     /// `msgs_per_s × payload_bytes / 1e9`.
@@ -158,132 +167,6 @@ pub struct CommResult {
     pub throughput_msgs: u64,
     /// Where the initiator's waits ended during the latency phase (`hybrid` only).
     pub wake: Option<WakeCounts>,
-}
-
-// ---------------------------------------------------------------------------------------------
-// Wire: header and typed frames
-
-/// The bench header at the start of every frame. All timestamps are CLOCK_MONOTONIC ns.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[repr(C)]
-pub struct Header {
-    pub kind: u32,
-    /// Length of the whole frame in bytes.
-    pub len: u32,
-    /// Ping / pong sequence number; in an ack, the number of batch frames received.
-    pub seq: u64,
-    /// When the writer of this frame started to write it.
-    pub t_send: u64,
-    /// Pong: the ping's `t_send`.
-    pub echo_send: u64,
-    /// Pong: when the peer saw the ping.
-    pub echo_recv: u64,
-}
-
-const HDR: usize = std::mem::size_of::<Header>();
-
-const PING: u32 = 1;
-const PONG: u32 = 2;
-const BATCH_FRAME: u32 = 3;
-const BATCH_END: u32 = 4;
-const ACK: u32 = 5;
-const STOP: u32 = 6;
-const READY: u32 = 7;
-
-fn header(kind: u32, seq: u64) -> Header {
-    Header {
-        kind,
-        seq,
-        ..Header::default()
-    }
-}
-
-/// A typed bench frame: the bench header plus one of the project's messages.
-pub trait Frame: Copy + Debug + Send + ZeroCopySend + 'static {
-    const NAME: &'static str;
-    /// A frame with every field written (derived from `seq`).
-    fn make(seq: u64) -> Self;
-    fn hdr(&self) -> Header;
-    fn set_hdr(&mut self, h: Header);
-}
-
-/// `VehicleState` (plant state at t_k) as a bench frame.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-pub struct StateFrame {
-    pub hdr: Header,
-    pub msg: VehicleState,
-}
-
-/// `Delivery` (a sample copy handed to a receiver) as a bench frame.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-pub struct DeliveryFrame {
-    pub hdr: Header,
-    pub msg: Delivery,
-}
-
-fn dof6(x: f64) -> [f64; 6] {
-    [x, x + 1.0, x + 2.0, x + 3.0, x + 4.0, x + 5.0]
-}
-
-impl Frame for StateFrame {
-    const NAME: &'static str = "VehicleState";
-    fn make(seq: u64) -> Self {
-        let x = seq as f64;
-        StateFrame {
-            hdr: Header::default(),
-            msg: VehicleState {
-                id: seq as u32,
-                dof: 6,
-                eta: dof6(x),
-                nu: dof6(-x),
-            },
-        }
-    }
-    fn hdr(&self) -> Header {
-        self.hdr
-    }
-    fn set_hdr(&mut self, h: Header) {
-        self.hdr = h;
-    }
-}
-
-impl Frame for DeliveryFrame {
-    const NAME: &'static str = "Delivery";
-    fn make(seq: u64) -> Self {
-        let x = seq as f64;
-        DeliveryFrame {
-            hdr: Header::default(),
-            msg: Delivery {
-                to: seq as u32,
-                from: seq as u32 ^ 1,
-                arrival_t: x * 0.1,
-                sample: StateSample {
-                    sender: seq as u32 ^ 1,
-                    hold: 0,
-                    seq,
-                    t_sent: x * 0.1 - 0.05,
-                    eta: dof6(x),
-                    eta_dot: dof6(-x),
-                    leader: LeaderEstimate {
-                        t_origin: x * 0.1 - 0.1,
-                        eta: dof6(2.0 * x),
-                        eta_dot: dof6(3.0 * x),
-                        eta_ddot: dof6(4.0 * x),
-                        valid: 1,
-                        _pad: 0,
-                    },
-                },
-            },
-        }
-    }
-    fn hdr(&self) -> Header {
-        self.hdr
-    }
-    fn set_hdr(&mut self, h: Header) {
-        self.hdr = h;
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -405,19 +288,19 @@ impl Budget {
     fn for_opts(quick: bool) -> Self {
         if quick {
             Budget {
-                warmup: Duration::from_millis(15),
+                warmup: Duration::from_millis(20),
                 warmup_max: 500,
-                latency: Duration::from_millis(70),
-                latency_max: 10_000,
-                throughput: Duration::from_millis(30),
+                latency: Duration::from_millis(100),
+                latency_max: 20_000,
+                throughput: Duration::from_millis(40),
             }
         } else {
             Budget {
-                warmup: Duration::from_millis(40),
+                warmup: Duration::from_millis(50),
                 warmup_max: 2_000,
-                latency: Duration::from_millis(300),
-                latency_max: 50_000,
-                throughput: Duration::from_millis(120),
+                latency: Duration::from_millis(400),
+                latency_max: 100_000,
+                throughput: Duration::from_millis(150),
             }
         }
     }
@@ -483,594 +366,6 @@ fn case_list(opts: &CommOpts, cpus: &[usize]) -> (Vec<Case>, Vec<String>) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Ends: one side of a transport
-
-/// No message within the wait deadline.
-#[derive(Debug, thiserror::Error)]
-#[error("no message within {0:.1?}")]
-struct Silent(Duration);
-
-fn wait_err(e: WaitError<anyhow::Error>) -> anyhow::Error {
-    match e {
-        WaitError::Timeout(d) => Silent(d).into(),
-        WaitError::Source(e) => e,
-    }
-}
-
-fn iox<E: Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
-    move |e| anyhow!("iceoryx2: {what}: {e:?}")
-}
-
-trait End {
-    /// Send one frame (`full`: the whole payload; otherwise a header-only frame where the
-    /// transport allows it). Stamps and returns `t_send`.
-    fn send(&mut self, h: Header, full: bool) -> Result<u64>;
-    /// The next frame and when it became visible.
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)>;
-    /// Wake counts of this end's waiter since the last call.
-    fn take_wake(&mut self) -> WakeCounts;
-}
-
-/// The event ports of one end: notify the other end's listener after each send; block on ours.
-struct Wake {
-    notifier: Option<Notifier<ipc::Service>>,
-    listener: Option<Listener<ipc::Service>>,
-}
-
-impl Wake {
-    fn none() -> Self {
-        Wake {
-            notifier: None,
-            listener: None,
-        }
-    }
-
-    /// `initiator`: create both event services (the peer opens them).
-    fn new(node: &Node<ipc::Service>, base: &str, initiator: bool, w: WaitStrategy) -> Result<Self> {
-        if !w.needs_wakeup() {
-            return Ok(Wake::none());
-        }
-        let svc = |name: &str| -> Result<_> {
-            let name = ServiceName::new(name).map_err(iox("service name"))?;
-            let b = node
-                .service_builder(&name)
-                .event()
-                .max_listeners(1)
-                .max_notifiers(1)
-                .max_nodes(2);
-            if initiator {
-                b.create().map_err(iox("creating an event service"))
-            } else {
-                b.open().map_err(iox("opening an event service"))
-            }
-        };
-        let to_peer = svc(&format!("{base}/ping_ev"))?;
-        let to_initiator = svc(&format!("{base}/pong_ev"))?;
-        let (mine, theirs) = if initiator {
-            (to_initiator, to_peer)
-        } else {
-            (to_peer, to_initiator)
-        };
-        Ok(Wake {
-            listener: Some(
-                mine.listener_builder()
-                    .create()
-                    .map_err(iox("creating a listener"))?,
-            ),
-            notifier: Some(
-                theirs
-                    .notifier_builder()
-                    .create()
-                    .map_err(iox("creating a notifier"))?,
-            ),
-        })
-    }
-
-    fn notify(&self) -> Result<()> {
-        if let Some(n) = &self.notifier {
-            n.notify().map_err(iox("notify"))?;
-        }
-        Ok(())
-    }
-
-    fn block(&self, d: Duration) -> Result<Option<()>> {
-        match &self.listener {
-            Some(l) => {
-                l.timed_wait(|_| {}, d).map_err(iox("listener wait"))?;
-            }
-            None => std::thread::yield_now(),
-        }
-        Ok(None)
-    }
-}
-
-/// The same QoS on create and open: one publisher, one subscriber, buffer BATCH, history 0.
-macro_rules! ps_service {
-    ($node:expr, $name:expr, $ty:ty, $create:expr) => {{
-        let name = ServiceName::new($name).map_err(iox("service name"))?;
-        let b = $node
-            .service_builder(&name)
-            .publish_subscribe::<$ty>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .max_nodes(2)
-            .history_size(0)
-            .subscriber_max_buffer_size(BATCH)
-            .subscriber_max_borrowed_samples(1)
-            .enable_safe_overflow(true);
-        if $create {
-            b.create().map_err(iox("creating a publish-subscribe service"))?
-        } else {
-            b.open().map_err(iox("opening a publish-subscribe service"))?
-        }
-    }};
-}
-
-struct IceBytes {
-    publisher: Publisher<ipc::Service, [u8], ()>,
-    subscriber: Subscriber<ipc::Service, [u8], ()>,
-    wake: Wake,
-    waiter: Waiter,
-    size: usize,
-    touch: bool,
-}
-
-impl IceBytes {
-    fn new(
-        node: &Node<ipc::Service>,
-        base: &str,
-        initiator: bool,
-        w: WaitStrategy,
-        size: usize,
-        touch: bool,
-    ) -> Result<Self> {
-        let ping = ps_service!(node, &format!("{base}/ping"), [u8], initiator);
-        let pong = ps_service!(node, &format!("{base}/pong"), [u8], initiator);
-        let (tx, rx) = if initiator { (ping, pong) } else { (pong, ping) };
-        let publisher = tx
-            .publisher_builder()
-            .initial_max_slice_len(size)
-            .allocation_strategy(AllocationStrategy::Static)
-            .max_loaned_samples(1)
-            .create()
-            .map_err(iox("creating a publisher"))?;
-        let subscriber = rx
-            .subscriber_builder()
-            .buffer_size(BATCH)
-            .create()
-            .map_err(iox("creating a subscriber"))?;
-        Ok(IceBytes {
-            publisher,
-            subscriber,
-            wake: Wake::new(node, base, initiator, w)?,
-            waiter: Waiter::new(w),
-            size,
-            touch,
-        })
-    }
-}
-
-impl End for IceBytes {
-    fn send(&mut self, mut h: Header, full: bool) -> Result<u64> {
-        let t = monotonic_ns();
-        let len = if full { self.size } else { SMALL.min(self.size) };
-        h.t_send = t;
-        h.len = len as u32;
-        let mut s = self
-            .publisher
-            .loan_slice_uninit(len)
-            .map_err(iox("loan"))?;
-        let p = s.payload_mut();
-        assert!(p.len() >= HDR);
-        // SAFETY: `p` is `len >= HDR` writable bytes of the loaned chunk.
-        unsafe {
-            let base = p.as_mut_ptr() as *mut u8;
-            if self.touch && full {
-                std::ptr::write_bytes(base, h.seq as u8, len);
-            }
-            std::ptr::write_unaligned(base as *mut Header, h);
-        }
-        // SAFETY: the chunk lives in a mapped shared-memory segment whose bytes are initialised
-        // (zero pages from the kernel or earlier frames); an untouched frame deliberately leaves
-        // old bytes after the header, and the reader reads only the header.
-        let s = unsafe { s.assume_init() };
-        s.send().map_err(iox("send"))?;
-        self.wake.notify()?;
-        Ok(t)
-    }
-
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
-        let sub = &self.subscriber;
-        let wake = &self.wake;
-        let sample = self
-            .waiter
-            .wait(
-                deadline,
-                || sub.receive().map_err(iox("receive")),
-                |d| wake.block(d).map(|_| None),
-            )
-            .map_err(wait_err)?;
-        let t = monotonic_ns();
-        let p = sample.payload();
-        ensure!(p.len() >= HDR, "short frame of {} bytes", p.len());
-        // SAFETY: at least HDR bytes; Header is plain integers, any bit pattern is valid.
-        let h = unsafe { std::ptr::read_unaligned(p.as_ptr() as *const Header) };
-        drop(sample);
-        Ok((h, t))
-    }
-
-    fn take_wake(&mut self) -> WakeCounts {
-        self.waiter.take_counts()
-    }
-}
-
-struct IceTyped<F: Frame> {
-    publisher: Publisher<ipc::Service, F, ()>,
-    subscriber: Subscriber<ipc::Service, F, ()>,
-    wake: Wake,
-    waiter: Waiter,
-}
-
-impl<F: Frame> IceTyped<F> {
-    fn new(node: &Node<ipc::Service>, base: &str, initiator: bool, w: WaitStrategy) -> Result<Self> {
-        let ping = ps_service!(node, &format!("{base}/ping"), F, initiator);
-        let pong = ps_service!(node, &format!("{base}/pong"), F, initiator);
-        let (tx, rx) = if initiator { (ping, pong) } else { (pong, ping) };
-        let publisher = tx
-            .publisher_builder()
-            .max_loaned_samples(1)
-            .create()
-            .map_err(iox("creating a publisher"))?;
-        let subscriber = rx
-            .subscriber_builder()
-            .buffer_size(BATCH)
-            .create()
-            .map_err(iox("creating a subscriber"))?;
-        Ok(IceTyped {
-            publisher,
-            subscriber,
-            wake: Wake::new(node, base, initiator, w)?,
-            waiter: Waiter::new(w),
-        })
-    }
-}
-
-impl<F: Frame> End for IceTyped<F> {
-    fn send(&mut self, mut h: Header, _full: bool) -> Result<u64> {
-        let t = monotonic_ns();
-        h.t_send = t;
-        h.len = std::mem::size_of::<F>() as u32;
-        let mut v = F::make(h.seq);
-        v.set_hdr(h);
-        self.publisher
-            .loan_uninit()
-            .map_err(iox("loan"))?
-            .write_payload(v)
-            .send()
-            .map_err(iox("send"))?;
-        self.wake.notify()?;
-        Ok(t)
-    }
-
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
-        let sub = &self.subscriber;
-        let wake = &self.wake;
-        let sample = self
-            .waiter
-            .wait(
-                deadline,
-                || sub.receive().map_err(iox("receive")),
-                |d| wake.block(d).map(|_| None),
-            )
-            .map_err(wait_err)?;
-        let t = monotonic_ns();
-        let h = sample.payload().hdr();
-        drop(sample);
-        Ok((h, t))
-    }
-
-    fn take_wake(&mut self) -> WakeCounts {
-        self.waiter.take_counts()
-    }
-}
-
-/// Writes a typed frame's bytes (every field) into a buffer.
-type FillFn = fn(u64, &mut [u8]);
-
-fn fill_typed<F: Frame>(seq: u64, buf: &mut [u8]) {
-    let v = F::make(seq);
-    let n = std::mem::size_of::<F>();
-    assert!(buf.len() >= n);
-    // SAFETY: F is a #[repr(C)] POD frame without padding (ints and floats only); buf has n bytes.
-    unsafe { std::ptr::copy_nonoverlapping(&v as *const F as *const u8, buf.as_mut_ptr(), n) };
-}
-
-/// A Unix stream socket, blocking reads and writes; frames are `Header.len` bytes.
-struct UdsEnd {
-    stream: UnixStream,
-    tx: Vec<u8>,
-    rx: Vec<u8>,
-    start: usize,
-    end: usize,
-    size: usize,
-    touch: bool,
-    fill: Option<FillFn>,
-}
-
-impl UdsEnd {
-    fn new(stream: UnixStream, payload: Payload, touch: bool) -> Result<Self> {
-        stream.set_nonblocking(false)?;
-        // Reads wake up at least every 200 ms to check the caller's deadline.
-        stream.set_read_timeout(Some(Duration::from_millis(200)))?;
-        stream.set_write_timeout(Some(WAIT_DEADLINE))?;
-        let size = payload.bytes();
-        let fill: Option<FillFn> = match payload {
-            Payload::Bytes(_) => None,
-            Payload::State => Some(fill_typed::<StateFrame>),
-            Payload::Delivery => Some(fill_typed::<DeliveryFrame>),
-        };
-        Ok(UdsEnd {
-            stream,
-            tx: vec![0; size],
-            rx: vec![0; 2 * size.max(SMALL)],
-            start: 0,
-            end: 0,
-            size,
-            touch: touch || fill.is_some(),
-            fill,
-        })
-    }
-}
-
-impl End for UdsEnd {
-    fn send(&mut self, mut h: Header, full: bool) -> Result<u64> {
-        let t = monotonic_ns();
-        let len = if full { self.size } else { HDR };
-        h.t_send = t;
-        h.len = len as u32;
-        let buf = &mut self.tx[..len];
-        if full && self.touch {
-            match self.fill {
-                Some(f) => f(h.seq, buf),
-                None => buf.fill(h.seq as u8),
-            }
-        }
-        // SAFETY: len >= HDR.
-        unsafe { std::ptr::write_unaligned(buf.as_mut_ptr() as *mut Header, h) };
-        self.stream
-            .write_all(buf)
-            .context("unix socket write (peer gone or stuck?)")?;
-        Ok(t)
-    }
-
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
-        let started = Instant::now();
-        loop {
-            let avail = self.end - self.start;
-            let mut need = HDR;
-            if avail >= HDR {
-                // SAFETY: HDR bytes available at `start`.
-                let h = unsafe {
-                    std::ptr::read_unaligned(self.rx[self.start..].as_ptr() as *const Header)
-                };
-                let len = h.len as usize;
-                ensure!(
-                    (HDR..=self.rx.len() / 2).contains(&len),
-                    "unix socket: bad frame length {len}"
-                );
-                if avail >= len {
-                    let t = monotonic_ns();
-                    self.start += len;
-                    if self.start == self.end {
-                        self.start = 0;
-                        self.end = 0;
-                    }
-                    return Ok((h, t));
-                }
-                need = len;
-            }
-            if self.start + need > self.rx.len() {
-                self.rx.copy_within(self.start..self.end, 0);
-                self.end -= self.start;
-                self.start = 0;
-            }
-            match self.stream.read(&mut self.rx[self.end..]) {
-                Ok(0) => bail!("unix socket closed by the other end"),
-                Ok(n) => self.end += n,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock
-                            | std::io::ErrorKind::TimedOut
-                            | std::io::ErrorKind::Interrupted
-                    ) => {}
-                Err(e) => return Err(e).context("unix socket read"),
-            }
-            if Instant::now() >= deadline {
-                return Err(Silent(started.elapsed()).into());
-            }
-        }
-    }
-
-    fn take_wake(&mut self) -> WakeCounts {
-        WakeCounts::default()
-    }
-}
-
-fn xpoll<T>(rx: &Receiver<T>) -> Result<Option<T>> {
-    match rx.try_recv() {
-        Ok(v) => Ok(Some(v)),
-        Err(TryRecvError::Empty) => Ok(None),
-        Err(TryRecvError::Disconnected) => bail!("channel disconnected (the other thread ended)"),
-    }
-}
-
-fn xblock<T>(rx: &Receiver<T>, d: Duration) -> Result<Option<T>> {
-    match rx.recv_timeout(d) {
-        Ok(v) => Ok(Some(v)),
-        Err(RecvTimeoutError::Timeout) => Ok(None),
-        Err(RecvTimeoutError::Disconnected) => {
-            bail!("channel disconnected (the other thread ended)")
-        }
-    }
-}
-
-fn xsend<T>(tx: &Sender<T>, v: T) -> Result<()> {
-    tx.send_timeout(v, WAIT_DEADLINE)
-        .map_err(|e| anyhow!("crossbeam send: {e}"))
-}
-
-/// A byte frame between threads: the header by value plus an owned buffer moved (not copied).
-struct XFrame {
-    hdr: Header,
-    buf: Option<Box<[u8]>>,
-}
-
-struct XBytes {
-    tx: Sender<XFrame>,
-    rx: Receiver<XFrame>,
-    /// Buffers handed back to the other end / received back from it.
-    give: Sender<Box<[u8]>>,
-    take: Receiver<Box<[u8]>>,
-    pool: Vec<Box<[u8]>>,
-    keep: usize,
-    waiter: Waiter,
-    size: usize,
-    touch: bool,
-}
-
-/// Two connected byte ends: (initiator, peer).
-fn xbytes_pair(w: WaitStrategy, size: usize, touch: bool) -> (XBytes, XBytes) {
-    let (a_tx, b_rx) = channel::bounded(BATCH + 4);
-    let (b_tx, a_rx) = channel::bounded(BATCH + 4);
-    let (a_give, b_take) = channel::unbounded();
-    let (b_give, a_take) = channel::unbounded();
-    let pool = (0..BATCH + 2)
-        .map(|_| vec![0u8; size].into_boxed_slice())
-        .collect();
-    let a = XBytes {
-        tx: a_tx,
-        rx: a_rx,
-        give: a_give,
-        take: a_take,
-        pool,
-        keep: usize::MAX,
-        waiter: Waiter::new(w),
-        size,
-        touch,
-    };
-    let b = XBytes {
-        tx: b_tx,
-        rx: b_rx,
-        give: b_give,
-        take: b_take,
-        pool: Vec::new(),
-        keep: 1,
-        waiter: Waiter::new(w),
-        size,
-        touch,
-    };
-    (a, b)
-}
-
-impl End for XBytes {
-    fn send(&mut self, mut h: Header, full: bool) -> Result<u64> {
-        let t = monotonic_ns();
-        h.t_send = t;
-        let buf = if full {
-            h.len = self.size as u32;
-            let mut b = match self.pool.pop() {
-                Some(b) => b,
-                None => self
-                    .take
-                    .recv_timeout(WAIT_DEADLINE)
-                    .map_err(|e| anyhow!("crossbeam: no buffer came back: {e}"))?,
-            };
-            if self.touch {
-                b.fill(h.seq as u8);
-            }
-            Some(b)
-        } else {
-            h.len = HDR as u32;
-            None
-        };
-        xsend(&self.tx, XFrame { hdr: h, buf })?;
-        Ok(t)
-    }
-
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
-        let rx = &self.rx;
-        let f = self
-            .waiter
-            .wait(deadline, || xpoll(rx), |d| xblock(rx, d))
-            .map_err(wait_err)?;
-        let t = monotonic_ns();
-        if let Some(b) = f.buf {
-            if self.pool.len() >= self.keep {
-                let _ = self.give.send(b);
-            } else {
-                self.pool.push(b);
-            }
-        }
-        Ok((f.hdr, t))
-    }
-
-    fn take_wake(&mut self) -> WakeCounts {
-        self.waiter.take_counts()
-    }
-}
-
-/// A typed frame between threads, moved by value (a copy of the frame through the channel).
-struct XTyped<F: Frame> {
-    tx: Sender<F>,
-    rx: Receiver<F>,
-    waiter: Waiter,
-}
-
-fn xtyped_pair<F: Frame>(w: WaitStrategy) -> (XTyped<F>, XTyped<F>) {
-    let (a_tx, b_rx) = channel::bounded(BATCH + 4);
-    let (b_tx, a_rx) = channel::bounded(BATCH + 4);
-    (
-        XTyped {
-            tx: a_tx,
-            rx: a_rx,
-            waiter: Waiter::new(w),
-        },
-        XTyped {
-            tx: b_tx,
-            rx: b_rx,
-            waiter: Waiter::new(w),
-        },
-    )
-}
-
-impl<F: Frame> End for XTyped<F> {
-    fn send(&mut self, mut h: Header, _full: bool) -> Result<u64> {
-        let t = monotonic_ns();
-        h.t_send = t;
-        h.len = std::mem::size_of::<F>() as u32;
-        let mut v = F::make(h.seq);
-        v.set_hdr(h);
-        xsend(&self.tx, v)?;
-        Ok(t)
-    }
-
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
-        let rx = &self.rx;
-        let v = self
-            .waiter
-            .wait(deadline, || xpoll(rx), |d| xblock(rx, d))
-            .map_err(wait_err)?;
-        let t = monotonic_ns();
-        Ok((v.hdr(), t))
-    }
-
-    fn take_wake(&mut self) -> WakeCounts {
-        self.waiter.take_counts()
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
 // The protocol
 
 /// The peer's loop: say READY, answer pings, ack batches, stop on STOP.
@@ -1086,6 +381,7 @@ fn serve(end: &mut dyn End, idle: Duration) -> Result<()> {
                 let mut p = header(PONG, h.seq);
                 p.echo_send = h.t_send;
                 p.echo_recv = t;
+                p.cpu = current_cpu();
                 end.send(p, true)?;
             }
             BATCH_FRAME => count += 1,
@@ -1140,9 +436,28 @@ impl PeerSide {
         }
     }
 
+    /// After a failure: kill and reap a process at once; join a thread (whose channels the
+    /// caller has dropped, so it ends at its next receive).
+    fn abort(&mut self) {
+        match self {
+            PeerSide::Process(p) => {
+                if let Some(mut c) = p.child.take() {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                }
+            }
+            PeerSide::Thread(h) => {
+                if let Some(h) = h.take() {
+                    let _ = h.join();
+                }
+            }
+        }
+    }
+
     /// Add what is known about the peer to an error of the initiator.
     fn explain(&mut self, e: anyhow::Error) -> anyhow::Error {
         match self.check() {
+            Err(pe) if format!("{e:#}").contains(&format!("{pe:#}")) => e,
             Err(pe) => e.context(format!("{pe:#}")),
             Ok(()) => e,
         }
@@ -1152,6 +467,8 @@ impl PeerSide {
 /// A child process running [`peer_main`]; killed and reaped on drop unless it finished.
 struct PeerProcess {
     child: Option<Child>,
+    /// Why the child ended, once it did (repeated by later checks).
+    ended: Option<String>,
 }
 
 impl PeerProcess {
@@ -1164,7 +481,10 @@ impl PeerProcess {
             .process_group(0)
             .spawn()
             .with_context(|| format!("starting the bench peer {}", exe.display()))?;
-        Ok(PeerProcess { child: Some(child) })
+        Ok(PeerProcess {
+            child: Some(child),
+            ended: None,
+        })
     }
 
     fn stderr_of(child: &mut Child) -> String {
@@ -1182,7 +502,10 @@ impl PeerProcess {
 
     fn check(&mut self) -> Result<()> {
         let Some(child) = self.child.as_mut() else {
-            bail!("the peer process is gone");
+            bail!(
+                "{}",
+                self.ended.as_deref().unwrap_or("the peer process is gone")
+            );
         };
         if let Some(st) = child.try_wait()? {
             let msg = format!(
@@ -1191,6 +514,7 @@ impl PeerProcess {
                 Self::stderr_of(child)
             );
             self.child = None;
+            self.ended = Some(msg.clone());
             bail!(msg);
         }
         Ok(())
@@ -1237,16 +561,45 @@ struct Measured {
     hop: Histogram<u64>,
     rtt: Histogram<u64>,
     iterations: u64,
+    same_cpu: u64,
     wake: WakeCounts,
     tput_msgs: u64,
     tput_secs: f64,
 }
 
-/// One ping-pong; returns (rtt ns, forward hop ns, backward hop ns).
-fn ping(end: &mut dyn End, seq: u64) -> Result<(u64, u64, u64)> {
+/// Receive with [`WAIT_DEADLINE`], checking every [`WATCH_SLICE`] of silence whether the peer is
+/// still alive (a dead peer is reported within about one slice, not after the whole deadline).
+fn recv_watched(end: &mut dyn End, peer: &mut PeerSide) -> Result<(Header, u64)> {
+    let until = Instant::now() + WAIT_DEADLINE;
+    loop {
+        let slice_end = (Instant::now() + WATCH_SLICE).min(until);
+        match end.recv(slice_end) {
+            Err(e) if e.is::<Silent>() && Instant::now() < until => peer.check()?,
+            Err(e) if e.is::<Silent>() => {
+                peer.check()?;
+                return Err(Silent(WAIT_DEADLINE).into());
+            }
+            r => return r,
+        }
+    }
+}
+
+/// How often a silent wait checks the peer's liveness.
+const WATCH_SLICE: Duration = Duration::from_millis(100);
+
+/// One ping-pong.
+struct Trip {
+    rtt: u64,
+    fwd: u64,
+    back: u64,
+    /// Both ends were on the same CPU (the peer when it saw the ping, we when we saw the pong).
+    same_cpu: bool,
+}
+
+fn ping(end: &mut dyn End, peer: &mut PeerSide, seq: u64) -> Result<Trip> {
     let t0 = Instant::now();
     end.send(header(PING, seq), true)?;
-    let (h, t_recv) = end.recv(Instant::now() + WAIT_DEADLINE)?;
+    let (h, t_recv) = recv_watched(end, peer)?;
     let rtt = t0.elapsed().as_nanos() as u64;
     ensure!(
         h.kind == PONG && h.seq == seq,
@@ -1256,7 +609,12 @@ fn ping(end: &mut dyn End, seq: u64) -> Result<(u64, u64, u64)> {
     );
     let fwd = h.echo_recv.saturating_sub(h.echo_send);
     let back = t_recv.saturating_sub(h.t_send);
-    Ok((rtt.max(1), fwd.max(1), back.max(1)))
+    Ok(Trip {
+        rtt: rtt.max(1),
+        fwd: fwd.max(1),
+        back: back.max(1),
+        same_cpu: h.cpu == current_cpu(),
+    })
 }
 
 fn measure(
@@ -1288,7 +646,7 @@ fn measure(
     let mut seq = 0u64;
     let t = Instant::now();
     while seq < b.warmup_max && (seq < 3 || t.elapsed() < b.warmup) {
-        ping(end, seq)?;
+        ping(end, peer, seq)?;
         seq += 1;
     }
     end.take_wake();
@@ -1296,15 +654,17 @@ fn measure(
     let mut hop = ns_histogram();
     let mut rtt = ns_histogram();
     let mut iterations = 0u64;
+    let mut same_cpu = 0u64;
     let t = Instant::now();
     while iterations < b.latency_max && (iterations < 5 || t.elapsed() < b.latency) {
-        let (r, f, k) = ping(end, seq)?;
-        rtt.saturating_record(r);
-        hop.saturating_record(f);
-        hop.saturating_record(k);
+        let trip = ping(end, peer, seq)?;
+        rtt.saturating_record(trip.rtt);
+        hop.saturating_record(trip.fwd);
+        hop.saturating_record(trip.back);
+        same_cpu += u64::from(trip.same_cpu);
         seq += 1;
         iterations += 1;
-        if iterations % 1024 == 0 && !keep_going() {
+        if iterations.is_multiple_of(1024) && !keep_going() {
             return Err(Interrupted.into());
         }
     }
@@ -1314,11 +674,15 @@ fn measure(
     let t = Instant::now();
     while tput_msgs == 0 || t.elapsed() < b.throughput {
         for j in 0..BATCH {
-            let kind = if j + 1 == BATCH { BATCH_END } else { BATCH_FRAME };
+            let kind = if j + 1 == BATCH {
+                BATCH_END
+            } else {
+                BATCH_FRAME
+            };
             end.send(header(kind, seq), true)?;
             seq += 1;
         }
-        let (h, _) = end.recv(Instant::now() + WAIT_DEADLINE)?;
+        let (h, _) = recv_watched(end, peer)?;
         ensure!(
             h.kind == ACK && h.seq == BATCH as u64,
             "batch of {BATCH}: the peer acked {} frames (kind {}): frames were lost",
@@ -1333,12 +697,13 @@ fn measure(
     let tput_secs = t.elapsed().as_secs_f64();
 
     end.send(header(STOP, seq), false)?;
-    let (h, _) = end.recv(Instant::now() + WAIT_DEADLINE)?;
+    let (h, _) = recv_watched(end, peer)?;
     ensure!(h.kind == ACK, "expected the STOP ack, got kind {}", h.kind);
     Ok(Measured {
         hop,
         rtt,
         iterations,
+        same_cpu,
         wake,
         tput_msgs,
         tput_secs,
@@ -1398,9 +763,9 @@ impl Ctx<'_> {
                     Payload::Bytes(n) => Box::new(IceBytes::new(
                         &self.node, &base, true, case.wait, n, case.touch,
                     )?),
-                    Payload::State => {
-                        Box::new(IceTyped::<StateFrame>::new(&self.node, &base, true, case.wait)?)
-                    }
+                    Payload::State => Box::new(IceTyped::<StateFrame>::new(
+                        &self.node, &base, true, case.wait,
+                    )?),
                     Payload::Delivery => Box::new(IceTyped::<DeliveryFrame>::new(
                         &self.node, &base, true, case.wait,
                     )?),
@@ -1478,7 +843,7 @@ impl Ctx<'_> {
             Ok(m) => m,
             Err(e) => {
                 drop(end); // a thread peer sees the disconnect and ends
-                let _ = peer.finish();
+                peer.abort();
                 return Err(e);
             }
         };
@@ -1637,7 +1002,10 @@ pub fn run_until(opts: &CommOpts, keep_going: &dyn Fn() -> bool) -> Result<Bench
     drop(guard);
     let left = leftover_files(&prefix);
     if !left.is_empty() {
-        notes.push(format!("could not remove from /dev/shm: {}", left.join(", ")));
+        notes.push(format!(
+            "could not remove from /dev/shm: {}",
+            left.join(", ")
+        ));
     }
     let (spin, yld) = match opts.hybrid {
         WaitStrategy::Hybrid { spin, yield_for } => (spin, yield_for),
@@ -1692,6 +1060,7 @@ fn to_result(case: &Case, m: &Measured) -> CommResult {
         one_hop: Percentiles::from_ns(&m.hop),
         round_trip: Percentiles::from_ns(&m.rtt),
         iterations: m.iterations,
+        same_cpu_fraction: m.same_cpu as f64 / m.iterations.max(1) as f64,
         msgs_per_s,
         gb_per_s: msgs_per_s * bytes as f64 / 1e9,
         throughput_msgs: m.tput_msgs,
@@ -1699,64 +1068,96 @@ fn to_result(case: &Case, m: &Measured) -> CommResult {
     }
 }
 
-fn row<'a>(
-    rs: &'a [CommResult],
-    transport: &str,
-    wait: &str,
-    placement: &str,
-    bytes: usize,
-) -> Option<&'a CommResult> {
-    rs.iter().find(|r| {
-        r.transport == transport
-            && r.wait == wait
-            && r.placement == placement
-            && r.payload_bytes == bytes
-            && r.message_type == "bytes"
-            && !r.touch
-    })
-}
-
-/// The two claims the bench exists to show, computed on untouched byte payloads, each transport
-/// at its best (wait, placement) for 1 MiB.
+/// The two claims the bench exists to show, on untouched byte payloads, each transport at its
+/// best (wait, placement) for 1 MiB: iceoryx2's 1 MiB / 64 B one-hop p50 within that same
+/// configuration (size independence; the detail lists every configuration's ratio), and UDS's
+/// best 1 MiB p50 over iceoryx2's. Unpinned rows are only paired when both sizes ran with the
+/// same observed placement (both mostly on one CPU, or both mostly on two).
 fn checks(rs: &[CommResult]) -> Vec<Check> {
     let mib = 1 << 20;
-    let best_at = |transport: &str, bytes: usize| {
+    let untouched = |transport: &str, bytes: usize| {
         rs.iter()
-            .filter(|r| {
-                r.transport == transport && r.payload_bytes == bytes && r.message_type == "bytes"
+            .filter(move |r| {
+                r.transport == transport
+                    && r.payload_bytes == bytes
+                    && r.message_type == "bytes"
+                    && !r.touch
             })
-            .filter(|r| !r.touch)
-            .min_by(|a, b| a.one_hop.p50_us.total_cmp(&b.one_hop.p50_us))
+            .collect::<Vec<_>>()
     };
+    let best = |v: &[&'_ CommResult]| {
+        v.iter()
+            .copied()
+            .min_by(|a, b| a.one_hop.p50_us.total_cmp(&b.one_hop.p50_us))
+            .cloned()
+    };
+    let name = |r: &CommResult| format!("{} {} {}", r.transport, r.wait, r.placement);
     let mut out = Vec::new();
-    if let Some(ice) = best_at("iceoryx2", mib)
-        && let Some(small) = row(rs, "iceoryx2", &ice.wait, &ice.placement, 64)
+    let ice_big = untouched("iceoryx2", mib);
+    let ice_small = untouched("iceoryx2", 64);
+    let pair_up = |same_observed: bool| -> Vec<(&CommResult, &CommResult)> {
+        ice_big
+            .iter()
+            .filter_map(|b| {
+                ice_small
+                    .iter()
+                    .find(|s| {
+                        s.wait == b.wait
+                            && s.placement == b.placement
+                            && (!same_observed
+                                || (s.same_cpu_fraction >= 0.5) == (b.same_cpu_fraction >= 0.5))
+                    })
+                    .map(|s| (*b, *s))
+            })
+            .collect()
+    };
+    let mut pairs = pair_up(true);
+    let mut caveat = "";
+    if pairs.is_empty() {
+        pairs = pair_up(false);
+        caveat = "; no configuration ran both sizes with the same observed placement";
+    }
+    if let Some((big, small)) = pairs
+        .iter()
+        .min_by(|x, y| x.0.one_hop.p50_us.total_cmp(&y.0.one_hop.p50_us))
     {
+        let all: Vec<String> = pairs
+            .iter()
+            .map(|(b, s)| {
+                format!(
+                    "{} {}: {:.2}",
+                    b.wait,
+                    b.placement,
+                    b.one_hop.p50_us / s.one_hop.p50_us.max(1e-3)
+                )
+            })
+            .collect();
         out.push(Check::at_most(
             "iceoryx2 zero copy: one-hop p50 at 1 MiB / at 64 B",
-            ice.one_hop.p50_us / small.one_hop.p50_us.max(1e-3),
+            big.one_hop.p50_us / small.one_hop.p50_us.max(1e-3),
             3.0,
             format!(
-                "iceoryx2 {} {}: {:.2} µs at 1 MiB vs {:.2} µs at 64 B (untouched)",
-                ice.wait, ice.placement, ice.one_hop.p50_us, small.one_hop.p50_us
+                "{}: {:.2} µs at 1 MiB vs {:.2} µs at 64 B, untouched (every configuration: {}{caveat})",
+                name(big),
+                big.one_hop.p50_us,
+                small.one_hop.p50_us,
+                all.join(", ")
             ),
         ));
-        if let Some(uds) = best_at("uds", mib) {
-            out.push(Check::at_least(
-                "uds vs iceoryx2 at 1 MiB: one-hop p50 ratio",
-                uds.one_hop.p50_us / ice.one_hop.p50_us.max(1e-3),
-                20.0,
-                format!(
-                    "uds {} {}: {:.1} µs vs iceoryx2 {} {}: {:.2} µs (untouched, best of each)",
-                    uds.wait,
-                    uds.placement,
-                    uds.one_hop.p50_us,
-                    ice.wait,
-                    ice.placement,
-                    ice.one_hop.p50_us
-                ),
-            ));
-        }
+    }
+    if let (Some(uds), Some(ice)) = (best(&untouched("uds", mib)), best(&ice_big)) {
+        out.push(Check::at_least(
+            "uds / iceoryx2 best one-hop p50 at 1 MiB",
+            uds.one_hop.p50_us / ice.one_hop.p50_us.max(1e-3),
+            20.0,
+            format!(
+                "{} {:.1} µs vs {} {:.2} µs (untouched)",
+                name(&uds),
+                uds.one_hop.p50_us,
+                name(&ice),
+                ice.one_hop.p50_us
+            ),
+        ));
     }
     out
 }
@@ -1787,7 +1188,9 @@ impl BenchDoc<CommResult, CommSettings> {
         let _ = writeln!(
             s,
             "latency: one-hop from CLOCK_MONOTONIC timestamps in the frame (µs); rtt = ping-pong in \
-             the initiator; msgs/s: streaming, batches of {BATCH}. hybrid = spin {:.0} µs, yield {:.0} µs, then block.",
+             the initiator; msgs/s: streaming, batches of {BATCH}; GB/s only where bytes are written \
+             (touch, or uds which always copies); 1cpu = round trips with both ends on one CPU. \
+             hybrid = spin {:.0} µs, yield {:.0} µs, then block.",
             self.settings.hybrid_spin_us, self.settings.hybrid_yield_us
         );
         let mut placement = "";
@@ -1801,7 +1204,7 @@ impl BenchDoc<CommResult, CommSettings> {
                 let _ = writeln!(s, "\n== {placement}{cpus}");
                 let _ = writeln!(
                     s,
-                    "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} | {:>11} {:>8} | {:>6}",
+                    "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} | {:>11} {:>8} | {:>6} {:>5}",
                     "transport",
                     "wait",
                     "message",
@@ -1815,9 +1218,16 @@ impl BenchDoc<CommResult, CommSettings> {
                     "rtt p50",
                     "msgs/s",
                     "GB/s",
-                    "iters"
+                    "iters",
+                    "1cpu"
                 );
             }
+            // Untouched zero-copy rows hand over buffers without writing them: no GB/s to speak of.
+            let gbs = if r.touch || r.transport == "uds" {
+                format!("{:.3}", r.gb_per_s)
+            } else {
+                "-".into()
+            };
             let size = if r.message_type == "bytes" {
                 human_bytes(r.payload_bytes)
             } else {
@@ -1825,7 +1235,7 @@ impl BenchDoc<CommResult, CommSettings> {
             };
             let _ = writeln!(
                 s,
-                "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} | {:>8.2} | {:>11.0} {:>8.3} | {:>6}",
+                "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} | {:>8.2} | {:>11.0} {:>8} | {:>6} {:>4.0}%",
                 r.transport,
                 r.wait,
                 r.message_type,
@@ -1838,8 +1248,9 @@ impl BenchDoc<CommResult, CommSettings> {
                 r.one_hop.max_us,
                 r.round_trip.p50_us,
                 r.msgs_per_s,
-                r.gb_per_s,
-                r.iterations
+                gbs,
+                r.iterations,
+                r.same_cpu_fraction * 100.0
             );
         }
         if !self.checks.is_empty() {
@@ -1974,7 +1385,9 @@ fn peer(args: &[String]) -> std::result::Result<(), PeerError> {
             serve(&mut end, PEER_IDLE)?;
         }
         Transport::Crossbeam => {
-            return Err(usage("crossbeam runs in threads, not in a peer process".into()));
+            return Err(usage(
+                "crossbeam runs in threads, not in a peer process".into(),
+            ));
         }
     }
     Ok(())
@@ -1991,10 +1404,11 @@ fn ensure_size(p: Payload, size: usize) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shoal_channel::{Delivery, VehicleState};
 
     #[test]
     fn frames_have_no_padding() {
-        assert_eq!(HDR, 40);
+        assert_eq!(HDR, 48);
         assert_eq!(
             std::mem::size_of::<StateFrame>(),
             HDR + std::mem::size_of::<VehicleState>()
@@ -2076,6 +1490,7 @@ mod tests {
             },
             round_trip: Percentiles::default(),
             iterations: 1,
+            same_cpu_fraction: 0.0,
             msgs_per_s: 1.0,
             gb_per_s: 0.0,
             throughput_msgs: 8,
@@ -2092,5 +1507,23 @@ mod tests {
         assert_eq!(c.len(), 2);
         assert!((c[0].value - 2.0).abs() < 1e-9 && c[0].holds);
         assert!((c[1].value - 50.0).abs() < 1e-9 && c[1].holds);
+
+        // Unpinned spin stacked on one core at 1 MiB: the ratio comes from one configuration
+        // (blocking), not from mixing the best 64 B row of one with the best 1 MiB row of another.
+        let rs = vec![
+            mk("iceoryx2", "spin", 64, 0.6),
+            mk("iceoryx2", "spin", 1 << 20, 4000.0),
+            mk("iceoryx2", "blocking", 64, 3.6),
+            mk("iceoryx2", "blocking", 1 << 20, 3.7),
+            mk("uds", "blocking", 1 << 20, 85.0),
+        ];
+        let c = checks(&rs);
+        assert!((c[0].value - 3.7 / 3.6).abs() < 1e-9 && c[0].holds, "{c:?}");
+        assert!(
+            c[0].detail.contains("spin unpinned: 6666.67"),
+            "{}",
+            c[0].detail
+        );
+        assert!((c[1].value - 85.0 / 3.7).abs() < 1e-9 && c[1].holds);
     }
 }

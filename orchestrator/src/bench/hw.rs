@@ -172,7 +172,10 @@ fn set_affinity(set: &libc::cpu_set_t) -> io::Result<()> {
 /// Pin the calling thread (not the whole process) to one CPU.
 pub fn pin_current_thread(cpu: usize) -> io::Result<()> {
     if cpu >= libc::CPU_SETSIZE as usize {
-        return Err(io::Error::new(io::ErrorKind::InvalidInput, "cpu out of range"));
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "cpu out of range",
+        ));
     }
     // SAFETY: a zeroed cpu_set_t is a valid empty set; cpu < CPU_SETSIZE.
     let set = unsafe {

@@ -32,7 +32,7 @@ pub enum WaitStrategy {
 impl WaitStrategy {
     /// The budgets `shoal bench comm` uses for `hybrid`.
     pub const HYBRID_DEFAULT: WaitStrategy = WaitStrategy::Hybrid {
-        spin: Duration::from_micros(5),
+        spin: Duration::from_micros(2),
         yield_for: Duration::from_micros(100),
     };
 
@@ -130,7 +130,7 @@ impl Waiter {
         &mut self,
         deadline: Instant,
         mut poll: impl FnMut() -> Result<Option<T>, E>,
-        mut block: impl FnMut(Duration) -> Result<Option<T>, E>,
+        block: impl FnMut(Duration) -> Result<Option<T>, E>,
     ) -> Result<T, WaitError<E>> {
         if let Some(v) = poll().map_err(WaitError::Source)? {
             self.counts.spin += 1;
