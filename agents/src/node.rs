@@ -159,12 +159,14 @@ pub fn run(
         })?;
         started.get_or_insert_with(Instant::now);
 
+        let t0 = Instant::now();
         let out = agent.step(k, &own, &inbox)?;
+        let compute_ns = t0.elapsed().as_nanos().min(u32::MAX as u128) as u32;
         if let (Some(p), Some(w)) = (&commands_pub, plant.as_mut()) {
             p.send_copy(Command {
                 tick: k,
                 id,
-                _pad: 0,
+                compute_ns,
                 tau: out.tau,
                 telemetry: out.telemetry,
             })

@@ -73,6 +73,21 @@ pub struct Grant {
 #[repr(C)]
 pub struct TickHeader {
     pub tick: u64,
+    /// CLOCK_MONOTONIC when it was published (benchmarks: per-tick latency).
+    pub t_ns: u64,
+    /// CPU time the publisher's tick took, ns (the plant adds its agents': where the tick goes).
+    pub compute_ns: u64,
+}
+
+/// CLOCK_MONOTONIC in ns: one clock for every process on the machine.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// An agent's sample message for tick k, sent every tick so the channel knows the agent is done.
@@ -472,8 +487,23 @@ pub fn send_slice<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     items: &[T],
     what: &str,
 ) -> Result<usize, IpcError> {
+    send_slice_timed(p, tick, 0, items, what)
+}
+
+/// [`send_slice`] with the tick's compute time in the header.
+pub fn send_slice_timed<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    p: &iceoryx2::port::publisher::Publisher<Svc, [T], TickHeader>,
+    tick: u64,
+    compute_ns: u64,
+    items: &[T],
+    what: &str,
+) -> Result<usize, IpcError> {
     let mut sample = p.loan_slice_uninit(items.len()).map_err(err(what))?;
-    *sample.user_header_mut() = TickHeader { tick };
+    *sample.user_header_mut() = TickHeader {
+        tick,
+        t_ns: monotonic_ns(),
+        compute_ns,
+    };
     let sample = sample.write_from_slice(items);
     sample.send().map_err(err(what))
 }

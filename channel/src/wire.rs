@@ -185,7 +185,8 @@ impl AgentTelemetry {
 pub struct Command {
     pub tick: u64,
     pub id: u32,
-    pub _pad: u32,
+    /// How long the agent's step took, ns (benchmarks; not part of the trace).
+    pub compute_ns: u32,
     pub tau: Dof6,
     pub telemetry: AgentTelemetry,
 }

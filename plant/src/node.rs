@@ -97,6 +97,7 @@ pub fn run(
     let mut records_buf: Vec<VehicleRecord> = Vec::with_capacity(n);
     let mut started: Option<Instant> = None;
     let mut early: Vec<Command> = Vec::new();
+    let mut agents_ns;
 
     for k in 0..ticks {
         if k >= granted {
@@ -122,6 +123,7 @@ pub fn run(
             telemetry[i] = AgentTelemetry::NONE;
         }
         let mut missing = expected.len();
+        agents_ns = 0;
         for c in std::mem::take(&mut early) {
             if c.tick == k
                 && let Some(s) = slot_of(c.id)
@@ -130,6 +132,7 @@ pub fn run(
                 got[s] = true;
                 tau[s] = c.tau;
                 telemetry[s] = c.telemetry;
+                agents_ns += c.compute_ns as u64;
                 missing -= 1;
             }
         }
@@ -154,6 +157,7 @@ pub fn run(
                             got[s] = true;
                             tau[s] = c.tau;
                             telemetry[s] = c.telemetry;
+                            agents_ns += c.compute_ns as u64;
                             missing -= 1;
                         }
                         Some(_) => out_of_step = Some((c.id, c.tick)),
@@ -192,11 +196,19 @@ pub fn run(
                     telemetry: telemetry[i],
                 }),
         );
+        let t0 = Instant::now();
         plant.step(&tau, &mut tau_act)?;
+        let plant_ns = t0.elapsed().as_nanos() as u64;
         for (r, a) in records_buf.iter_mut().zip(&tau_act) {
             r.tau_act = *a;
         }
-        ipc::send_slice(&records_pub, k, &records_buf, "records")?;
+        ipc::send_slice_timed(
+            &records_pub,
+            k,
+            plant_ns + agents_ns,
+            &records_buf,
+            "records",
+        )?;
     }
     // The final state at t_K closes the recording.
     let final_records: Vec<VehicleRecord> = plant

@@ -77,6 +77,8 @@ pub struct ProcessOptions {
     pub pace: Pace,
     pub out_dir: PathBuf,
     pub scenario: String,
+    /// Keep every record's header (benchmarks: per-tick latency and compute).
+    pub collect_ticks: bool,
 }
 
 /// The orchestrator's own stall limit (the children's deadlines normally fire first).
@@ -212,6 +214,8 @@ pub struct ProcessOutcome {
     pub stats: LoopStats,
     pub final_states: Vec<VehicleState>,
     pub startup_s: f64,
+    /// The plant's record headers in tick order, when asked for (`collect_ticks`).
+    pub ticks: Vec<ipc::TickHeader>,
 }
 
 /// Run `plan` as processes, feeding `recorder`; `progress(k)` is polled about every 10 ms and
@@ -397,6 +401,7 @@ fn drive(
         Ok(())
     };
 
+    let mut headers: Vec<ipc::TickHeader> = Vec::new();
     let mut records: BTreeMap<u64, Vec<VehicleRecord>> = BTreeMap::new();
     let mut events: BTreeMap<u64, Vec<Event>> = BTreeMap::new();
     let mut next = 0u64; // the next tick to hand to the recorder
@@ -429,6 +434,9 @@ fn drive(
             .map_err(|e| IpcError::new("records", e))?
         {
             let k = msg.user_header().tick;
+            if sup.opts.collect_ticks {
+                headers.push(*msg.user_header());
+            }
             if k == ticks {
                 final_states = Some(msg.payload().iter().map(|r| r.state).collect());
             } else {
@@ -488,6 +496,7 @@ fn drive(
                 stats,
                 final_states: states.clone(),
                 startup_s,
+                ticks: std::mem::take(&mut headers),
             });
         }
         if let Some(msg) = sup.casualty(t) {
