@@ -112,6 +112,58 @@ pub struct Ready {
     pub _pad: u32,
 }
 
+/// A fault injected into a running simulation, handed to the plant and the channel. The
+/// `ScheduledFault` is bincode-encoded (it is control plane, not hot path).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct LiveFaultMsg {
+    /// 1-based: the n-th live fault of the run.
+    pub seq: u64,
+    pub len: u32,
+    pub _pad: u32,
+    pub bytes: [u8; LIVE_FAULT_BYTES],
+}
+
+pub const LIVE_FAULT_BYTES: usize = 512;
+
+/// `shoal inject`'s request: the fault as TOML text.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct InjectRequest {
+    pub len: u32,
+    pub _pad: u32,
+    pub text: [u8; INJECT_TEXT_BYTES],
+}
+
+pub const INJECT_TEXT_BYTES: usize = 4096;
+
+/// The orchestrator's answer: accepted at `tick`, or why not.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct InjectReply {
+    pub accepted: u32,
+    pub len: u32,
+    pub tick: u64,
+    pub message: [u8; INJECT_REPLY_BYTES],
+}
+
+pub const INJECT_REPLY_BYTES: usize = 1024;
+
+/// Copy text into a fixed buffer (cut on a char boundary), returning the length.
+pub fn put_text<const N: usize>(buf: &mut [u8; N], text: &str) -> u32 {
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    buf[..end].copy_from_slice(&text.as_bytes()[..end]);
+    end as u32
+}
+
+/// The text in a fixed buffer.
+pub fn get_text(buf: &[u8], len: u32) -> String {
+    String::from_utf8_lossy(&buf[..(len as usize).min(buf.len())]).into_owned()
+}
+
 pub const READY_PLANT: u32 = 0;
 pub const READY_CHANNEL: u32 = 1;
 pub const READY_AGENT: u32 = 2;
@@ -138,6 +190,7 @@ pub mod names {
     pub const CHANNEL_EVENTS: &str = "channel-events";
     pub const READY: &str = "ready";
     pub const LIVE_FAULTS: &str = "live-faults";
+    pub const INJECT: &str = "inject";
 
     pub fn deliveries(id: u32) -> String {
         format!("deliveries/{id}")
@@ -226,6 +279,9 @@ pub type PubSub<T, H = ()> = PubSubFactory<Svc, T, H>;
 pub type Blackboard = BlackboardFactory<Svc, u64>;
 pub type EventService = EventFactory<Svc>;
 
+/// Live faults a run accepts.
+pub const MAX_LIVE_FAULTS: usize = 64;
+
 /// Every service of a run, created by the orchestrator before it starts the children (the
 /// creator fixes the limits). Dropping it releases them.
 pub struct RunServices {
@@ -237,6 +293,14 @@ pub struct RunServices {
     pub records: PubSub<[VehicleRecord], TickHeader>,
     pub channel_events: PubSub<[Event], TickHeader>,
     pub ready: PubSub<Ready>,
+    pub live_faults: PubSub<LiveFaultMsg>,
+    pub inject: iceoryx2::service::port_factory::request_response::PortFactory<
+        Svc,
+        InjectRequest,
+        (),
+        InjectReply,
+        (),
+    >,
     pub events: Vec<EventService>,
     pub blackboards: Vec<Blackboard>,
 }
@@ -366,6 +430,25 @@ impl RunServices {
             .create()
             .map_err(err(names::READY))?;
 
+        // Live faults are few: every one stays in the history so a process can read them all.
+        let live_faults = ps(names::LIVE_FAULTS)?
+            .publish_subscribe::<LiveFaultMsg>()
+            .max_publishers(1)
+            .max_subscribers(4)
+            .max_nodes(nodes)
+            .history_size(MAX_LIVE_FAULTS)
+            .subscriber_max_buffer_size(MAX_LIVE_FAULTS)
+            .enable_safe_overflow(false)
+            .create()
+            .map_err(err(names::LIVE_FAULTS))?;
+        let inject = ps(names::INJECT)?
+            .request_response::<InjectRequest, InjectReply>()
+            .max_servers(1)
+            .max_clients(8)
+            .max_nodes(nodes + 8)
+            .create()
+            .map_err(err(names::INJECT))?;
+
         let mut events = Vec::new();
         let mut blackboards = Vec::new();
         let graph = layout.graph.len();
@@ -409,6 +492,8 @@ impl RunServices {
             records,
             channel_events,
             ready,
+            live_faults,
+            inject,
             events,
             blackboards,
         })
@@ -745,5 +830,99 @@ pub fn pin_to_cpu(cpu: usize) -> bool {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_SET(cpu, &mut set);
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Live faults
+
+fn bincode_config() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+/// Encode a live fault for the `live-faults` service.
+pub fn encode_live_fault(
+    seq: u64,
+    fault: &crate::schedule::ScheduledFault,
+) -> Result<LiveFaultMsg, IpcError> {
+    let body = bincode::serde::encode_to_vec(fault, bincode_config())
+        .map_err(err("encoding a live fault"))?;
+    if body.len() > LIVE_FAULT_BYTES {
+        return Err(IpcError::new(
+            "encoding a live fault",
+            format!("{} bytes", body.len()),
+        ));
+    }
+    let mut msg = LiveFaultMsg {
+        seq,
+        len: body.len() as u32,
+        _pad: 0,
+        bytes: [0; LIVE_FAULT_BYTES],
+    };
+    msg.bytes[..body.len()].copy_from_slice(&body);
+    Ok(msg)
+}
+
+/// The faults injected into this run, as the plant and the channel receive them. Every grant
+/// says how many have been published; a process reads them all before running a tick.
+pub struct LiveFaultInbox {
+    _service: PubSub<LiveFaultMsg>,
+    subscriber: iceoryx2::port::subscriber::Subscriber<Svc, LiveFaultMsg, ()>,
+    received: u64,
+}
+
+impl LiveFaultInbox {
+    pub fn open(node: &Node<Svc>) -> Result<Self, IpcError> {
+        let service = open_pubsub::<LiveFaultMsg>(node, names::LIVE_FAULTS)?;
+        let subscriber = subscriber(&service, "live-fault subscriber")?;
+        Ok(Self {
+            _service: service,
+            subscriber,
+            received: 0,
+        })
+    }
+
+    /// Faults received so far.
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Every live fault that arrived since the last call, in order.
+    pub fn drain(&mut self) -> Result<Vec<crate::schedule::ScheduledFault>, IpcError> {
+        let mut out = Vec::new();
+        while let Some(msg) = self.subscriber.receive().map_err(err("live faults"))? {
+            if msg.seq <= self.received {
+                continue;
+            }
+            let body = &msg.bytes[..(msg.len as usize).min(LIVE_FAULT_BYTES)];
+            let (fault, _) = bincode::serde::decode_from_slice(body, bincode_config())
+                .map_err(err("decoding a live fault"))?;
+            self.received = msg.seq;
+            out.push(fault);
+        }
+        Ok(out)
+    }
+
+    /// Drain until `announced` faults have arrived (they were published before the grant that
+    /// announced them, so this is immediate unless the scheduler is very late).
+    pub fn catch_up(
+        &mut self,
+        announced: u64,
+        deadline: Duration,
+    ) -> Result<Vec<crate::schedule::ScheduledFault>, WaitError> {
+        let t0 = Instant::now();
+        let mut out = self.drain()?;
+        while self.received < announced {
+            if t0.elapsed() > deadline {
+                return Err(WaitError::Deadline {
+                    what: format!("live fault {}", self.received + 1),
+                    tick: 0,
+                    secs: deadline.as_secs_f64(),
+                });
+            }
+            std::thread::sleep(Duration::from_micros(200));
+            out.extend(self.drain()?);
+        }
+        Ok(out)
     }
 }

@@ -55,7 +55,7 @@ pub fn run(
         startup_deadline,
         budget,
     } = args;
-    let schedule = cfg.faults.clone();
+    let mut schedule = cfg.faults.clone();
     let graph = layout.graph.clone();
     let max_copies = graph.len().max(1) * 4;
     let mut core = ChannelCore::new(cfg)?;
@@ -73,6 +73,8 @@ pub fn run(
     }
     let events_svc = ipc::open_ticked::<Event>(node, names::CHANNEL_EVENTS)?;
     let events_pub = ipc::slice_publisher(&events_svc, max_copies * 4, "channel events publisher")?;
+    let mut live = ipc::LiveFaultInbox::open(node)?;
+    let mut announced = 0u64;
     let mut waiter = Waiter::open(node, names::CHANNEL, budget)?;
     let _ready = ipc::announce(node, ipc::READY_CHANNEL, 0)?;
 
@@ -98,6 +100,17 @@ pub fn run(
     // Sample messages that arrived for a later tick than the one being collected.
     let mut ahead: Vec<SampleMsg> = Vec::new();
     for k in 0..ticks {
+        // Live faults start at least one tick after the grant that announced them, and that
+        // grant happened before the samples of the tick just finished: read them all now.
+        while let Some(g) = clock_sub.receive().map_err(|e| IpcError::new("clock", e))? {
+            announced = announced.max(g.live_faults);
+        }
+        if live.received() < announced {
+            for f in live.catch_up(announced, deadline)? {
+                core.add_fault(f)?;
+                schedule.faults.push(f);
+            }
+        }
         events.clear();
         core.begin_tick(k, &mut events);
         deliveries.clear();

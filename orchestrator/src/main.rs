@@ -70,6 +70,11 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// List the running simulations (process engine) with their run ids.
+    Ps,
+    /// Inject a fault into a running simulation: `kind=bias target="AUV 4" channel=yaw value=5`
+    /// or a file of [[fault]] entries. It starts at the next tick boundary (or at its at_s).
+    Inject { run_id: String, fault: String },
     /// Role: the plant process of a run (started by `shoal run`).
     #[command(hide = true)]
     Plant {
@@ -154,6 +159,10 @@ fn main() -> ExitCode {
             ExitCode::from(bench::comm::peer_main(&args).clamp(0, 255) as u8)
         }
         Command::Bench { what } => bench_command(what),
+        Command::Ps => ExitCode::from(shoal_orchestrator::processes::live::ps_main()),
+        Command::Inject { run_id, fault } => ExitCode::from(
+            shoal_orchestrator::processes::live::inject_main(&run_id, &fault),
+        ),
         Command::Plant { run } => ExitCode::from(roles::main("plant", ChildRole::Plant, &run)),
         Command::Channel { run } => {
             ExitCode::from(roles::main("channel", ChildRole::Channel, &run))

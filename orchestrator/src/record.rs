@@ -162,6 +162,22 @@ impl Recorder {
         })
     }
 
+    /// A fault injected into the running simulation (its start tick is still ahead of the
+    /// recorder): from now on it is reported like a scripted one.
+    pub fn add_fault(&mut self, fault: ScheduledFault) {
+        self.setup.schedule.faults.push(fault);
+        self.faults.push(FaultTrack {
+            fault,
+            peak: None,
+            before: (0.0, 0),
+            after: (0.0, 0),
+            lambda_after: None,
+            baseline: ErrorStats::default(),
+            candidate: None,
+            recovered: None,
+        });
+    }
+
     /// The last tick whose records are complete (what a crash flushes up to).
     pub fn last_tick(&self) -> Option<u64> {
         self.last_tick
@@ -685,6 +701,7 @@ struct TickInput {
 
 enum Batch {
     Ticks(Vec<TickInput>),
+    AddFault(ScheduledFault),
     Flush(crossbeam::channel::Sender<io::Result<()>>),
     Finish(Vec<VehicleState>),
 }
@@ -713,6 +730,7 @@ impl RecorderThread {
                                 recorder.tick(t.k, &t.records, &t.events)?;
                             }
                         }
+                        Batch::AddFault(f) => recorder.add_fault(f),
                         Batch::Flush(done) => {
                             let _ = done.send(recorder.flush());
                         }
@@ -762,6 +780,15 @@ impl RecorderThread {
             self.send(Batch::Ticks(full))?;
         }
         Ok(())
+    }
+
+    /// A live fault, in order with the ticks already queued.
+    pub fn add_fault(&mut self, fault: ScheduledFault) -> io::Result<()> {
+        let pending = std::mem::take(&mut self.batch);
+        if !pending.is_empty() {
+            self.send(Batch::Ticks(pending))?;
+        }
+        self.send(Batch::AddFault(fault))
     }
 
     /// Write out everything queued so far (the recording then ends at the last complete tick).

@@ -188,6 +188,7 @@ pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyho
                 out_dir: dir.to_path_buf(),
                 scenario: sc.name.clone(),
                 collect_ticks: false,
+                resolved: Some(sc.clone()),
             };
             match process_engine::run(&plan, &opts, &mut recorder, tick_progress) {
                 Ok(o) => Ok((o.stats, o.final_states, o.startup_s)),

@@ -67,7 +67,7 @@ pub fn run(
         startup_deadline,
         budget,
     } = args;
-    let schedule = cfg.faults.clone();
+    let mut schedule = cfg.faults.clone();
     let vehicles: Vec<u32> = cfg.vehicles.iter().map(|v| v.id).collect();
     let mut plant = PlantCore::new(cfg)?;
     let n = vehicles.len();
@@ -80,6 +80,8 @@ pub fn run(
     let commands_sub = ipc::subscriber(&commands, "commands subscriber")?;
     let records = ipc::open_ticked::<VehicleRecord>(node, names::RECORDS)?;
     let records_pub = ipc::slice_publisher(&records, n, "records publisher")?;
+    let mut live = ipc::LiveFaultInbox::open(node)?;
+    let mut announced = 0u64;
     let mut waiter = Waiter::open(node, names::PLANT, budget)?;
     let mut agents: Vec<(u32, Waker)> = layout
         .agents
@@ -105,9 +107,18 @@ pub fn run(
             waiter.wait(k, "grant from the orchestrator", limit, abandoned, || {
                 while let Some(g) = clock_sub.receive().map_err(|e| IpcError::new("clock", e))? {
                     granted = granted.max(g.through);
+                    announced = announced.max(g.live_faults);
                 }
                 Ok(k < granted)
             })?;
+        }
+        // A fault injected into the running simulation starts at a tick nobody has run yet; it
+        // is announced with the grant that lets us run it.
+        if live.received() < announced {
+            for f in live.catch_up(announced, deadline)? {
+                plant.try_add_fault(f)?;
+                schedule.faults.push(f);
+            }
         }
         started.get_or_insert_with(Instant::now);
         ipc::send_slice(&states_pub, k, plant.states(), "states")?;

@@ -79,6 +79,8 @@ pub struct ProcessOptions {
     pub scenario: String,
     /// Keep every record's header (benchmarks: per-tick latency and compute).
     pub collect_ticks: bool,
+    /// The run's scenario, for live faults (None: the run refuses them).
+    pub resolved: Option<crate::scenario::Scenario>,
 }
 
 /// The orchestrator's own stall limit (the children's deadlines normally fire first).
@@ -120,7 +122,8 @@ fn placement(pace: Pace, role: ChildRole, agent_index: usize, salt: usize) -> Op
 }
 
 struct Supervisor<'a> {
-    plan: &'a RunPlan,
+    /// The plan, with live faults added as they are injected (a restarted agent gets them).
+    plan: RunPlan,
     exe: PathBuf,
     logs: PathBuf,
     opts: &'a ProcessOptions,
@@ -263,7 +266,7 @@ pub fn run(
         let exe = std::env::current_exe()
             .map_err(|e| ProcessError::Failed(format!("locating the shoal binary: {e}")))?;
         let mut sup = Supervisor {
-            plan,
+            plan: plan.clone(),
             exe,
             logs: logs.clone(),
             opts,
@@ -339,9 +342,8 @@ fn drive(
     mut entry: RunEntry,
     progress: &mut impl FnMut(u64) -> bool,
 ) -> Result<ProcessOutcome, ProcessError> {
-    let plan = sup.plan;
-    let ticks = plan.ticks;
-    let dt = plan.dt;
+    let ticks = sup.plan.ticks;
+    let dt = sup.plan.dt;
     let clock_pub = ipc::publisher(&services.clock, "clock publisher")?;
     let records_sub = ipc::subscriber(&services.records, "records subscriber")?;
     let events_sub = ipc::subscriber(&services.channel_events, "channel events subscriber")?;
@@ -383,17 +385,33 @@ fn drive(
     let _ = entry.store();
     let startup_s = setup_started.elapsed().as_secs_f64();
 
-    let (mut crashes, mut restarts) = crash_plan(plan);
+    let (mut crashes, mut restarts) = crash_plan(&sup.plan);
+    let inject_server = services
+        .inject
+        .server_builder()
+        .create()
+        .map_err(|e| IpcError::new("inject server", e))?;
+    let live_pub = ipc::publisher(&services.live_faults, "live-fault publisher")?;
+    let mut live = sup
+        .opts
+        .resolved
+        .clone()
+        .map(|sc| super::live::LiveControl::new(sc, &sup.opts.out_dir));
+    let mut live_count = 0u64;
     let window = sup.layout.grant_window;
     let loop_started = Instant::now();
     let mut granted = 0u64;
-    let grant = |through: u64, granted: &mut u64, waker: &mut Waker| -> Result<(), ProcessError> {
+    let grant = |through: u64,
+                 live_faults: u64,
+                 granted: &mut u64,
+                 waker: &mut Waker|
+     -> Result<(), ProcessError> {
         if through > *granted {
             *granted = through;
             clock_pub
                 .send_copy(Grant {
                     through,
-                    live_faults: 0,
+                    live_faults,
                 })
                 .map_err(|e| IpcError::new("grant", e))?;
             waker.wake(through.saturating_sub(1))?;
@@ -425,7 +443,55 @@ fn drive(
             Pace::Scaled(_) => target > granted,
         };
         if due {
-            grant(target, &mut granted, &mut plant_waker)?;
+            grant(target, live_count, &mut granted, &mut plant_waker)?;
+        }
+
+        // Live faults start at the first tick nobody has been granted yet (the channel runs a
+        // tick behind the plant's grant, hence + 1).
+        while let Some(request) = inject_server
+            .receive()
+            .map_err(|e| IpcError::new("inject", e))?
+        {
+            let text = ipc::get_text(&request.text, request.len);
+            let earliest = granted.max(next) + 1;
+            let answer = match live.as_mut() {
+                None => super::live::reply(false, 0, "this run does not take live faults"),
+                Some(l) => match l.accept(&text, earliest, dt) {
+                    Err(e) => super::live::reply(false, 0, &e),
+                    Ok(faults) => {
+                        let mut first = u64::MAX;
+                        for f in faults {
+                            live_count += 1;
+                            live_pub
+                                .send_copy(ipc::encode_live_fault(live_count, &f)?)
+                                .map_err(|e| IpcError::new("live fault", e))?;
+                            recorder.add_fault(f)?;
+                            sup.plan.schedule.faults.push(f);
+                            match f.action {
+                                FaultAction::AgentCrash { vehicle } => {
+                                    crashes.push((f.start_tick, vehicle));
+                                    crashes.sort_unstable();
+                                    if let Some(e) = f.end_tick {
+                                        restarts.push((e, vehicle));
+                                    }
+                                }
+                                FaultAction::AgentRestart { vehicle } => {
+                                    restarts.push((f.start_tick, vehicle))
+                                }
+                                _ => {}
+                            }
+                            restarts.sort_unstable();
+                            first = first.min(f.start_tick);
+                        }
+                        let msg = format!(
+                            "accepted: takes effect at t = {} s (tick {first})",
+                            first as f64 * dt
+                        );
+                        super::live::reply(true, first, &msg)
+                    }
+                },
+            };
+            let _ = request.send_copy(answer);
         }
 
         // Drain what the plant and the channel published.

@@ -4,5 +4,6 @@
 pub mod children;
 pub mod control;
 pub mod engine;
+pub mod live;
 pub mod registry;
 pub mod roles;
