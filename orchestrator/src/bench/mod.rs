@@ -4,8 +4,12 @@
 //! ([`Percentiles`]) and the receive [`wait::Waiter`] are shared by every bench (`comm`, and the
 //! lead's `lockstep` and `channel`).
 
+pub mod channel;
 pub mod comm;
 pub mod hw;
+pub mod lockstep;
+pub mod plots;
+pub mod swarm;
 pub mod wait;
 
 use hdrhistogram::Histogram;
