@@ -52,6 +52,9 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Skip the figures and report.html at the end.
+        #[arg(long)]
+        no_report: bool,
     },
     /// Validate a scenario and print its resolved summary.
     Check {
@@ -69,6 +72,29 @@ enum Command {
     BenchPeer {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
+    },
+    /// Figures (PNG and SVG) and a self-contained report.html for a run folder.
+    Report { run_dir: PathBuf },
+    /// Run a grid of settings × seeds on the inline engine (all cores): sweep.csv (one row per
+    /// run) and sweep.md (mean ± sd per setting).
+    Sweep {
+        /// Scenario TOML file ("paper" for the embedded one).
+        scenario: String,
+        /// Seeds, A..B inclusive.
+        #[arg(long, default_value = "1..20")]
+        seeds: String,
+        /// KEY=V1,V2,… (repeatable): every combination is run.
+        #[arg(long = "set", value_name = "KEY=VALUES")]
+        sets: Vec<String>,
+        /// Shorten every run to S seconds.
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+        /// Output folder (default runs/sweep-<scenario>-<id>/).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Write into a non-empty --out folder.
+        #[arg(long)]
+        force: bool,
     },
     /// List the running simulations (process engine) with their run ids.
     Ps,
@@ -95,11 +121,12 @@ enum Command {
         #[arg(long)]
         run: String,
     },
-    /// Run the paper scenario under every trigger setting in both reference modes and write the
-    /// paper-vs-Shoal comparison (docs/reproduction.md).
+    /// The paper-vs-Shoal study over many seeds (Table 2 as mean ± sd, every trigger and hold,
+    /// a DETM parameter sweep, probes): writes docs/reproduction.md.
     Reproduce {
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
+        /// Seeds, A..B inclusive.
+        #[arg(long, default_value = "1..20")]
+        seeds: String,
         /// Markdown file to write.
         #[arg(long, default_value = "docs/reproduction.md")]
         out: PathBuf,
@@ -119,6 +146,46 @@ enum BenchWhat {
         /// Also place the two ends on the same core and on different cores.
         #[arg(long)]
         pin: bool,
+    },
+    /// Ticks/s and per-tick latency of the process engine against the inline engine, 1 to 100
+    /// followers and the paper scenario, and where the tick time goes.
+    Lockstep {
+        /// One JSON document instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// A short run (< 60 s) for tests: 1, 5 and 20 followers, few ticks, one repeat.
+        #[arg(long)]
+        quick: bool,
+        /// Runs per case (default 5; 1 with --quick).
+        #[arg(long, value_name = "N")]
+        repeats: Option<usize>,
+        /// Swarm sizes to run instead of 1,5,10,20,50,100 (--quick: 1,5,20), e.g. 1,5,200.
+        #[arg(long, value_name = "LIST", value_delimiter = ',')]
+        sizes: Option<Vec<usize>>,
+        /// Draw the figures (bench-*.png and .svg) into DIR and print the Markdown tables of
+        /// BENCHMARKS.md instead of the table.
+        #[arg(long, value_name = "DIR")]
+        plot: Option<PathBuf>,
+        /// With --plot: draw from this saved `shoal bench lockstep --json` instead of measuring.
+        #[arg(long, value_name = "FILE", requires = "plot")]
+        from: Option<PathBuf>,
+        /// With --plot: saved `shoal bench comm --json` documents (e.g. one with --pin) for the
+        /// latency-against-payload figure.
+        #[arg(long, value_name = "FILE", requires = "plot")]
+        comm: Vec<PathBuf>,
+        /// With --plot: a saved `shoal bench channel --json` for its table and figure.
+        #[arg(long, value_name = "FILE", requires = "plot")]
+        channel: Option<PathBuf>,
+    },
+    /// Samples/s the channel routes through its delay queues with 100 agents at 10 Hz, in
+    /// process (the channel core) and through the channel process of a real run.
+    Channel {
+        /// One JSON document instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// A short run (< 60 s) for tests.
+        #[arg(long)]
+        quick: bool,
     },
 }
 
@@ -154,12 +221,31 @@ fn main() -> ExitCode {
             }
             Err(e) => invalid(e),
         },
-        Command::Reproduce { seed, out } => reproduce_command(seed, &out),
+        Command::Reproduce { seeds, out } => reproduce_command(&seeds, &out),
         Command::BenchPeer { args } => {
             ExitCode::from(bench::comm::peer_main(&args).clamp(0, 255) as u8)
         }
         Command::Bench { what } => bench_command(what),
         Command::Ps => ExitCode::from(shoal_orchestrator::processes::live::ps_main()),
+        Command::Sweep {
+            scenario,
+            seeds,
+            sets,
+            duration,
+            out,
+            force,
+        } => sweep_command(&scenario, &seeds, &sets, duration, out, force),
+        Command::Report { run_dir } => match shoal_orchestrator::report::write_report(&run_dir) {
+            Ok(summary) => {
+                println!(
+                    "wrote {} ({} figures)",
+                    summary.html.display(),
+                    summary.figures.len()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => invalid(e),
+        },
         Command::Inject { run_id, fault } => ExitCode::from(
             shoal_orchestrator::processes::live::inject_main(&run_id, &fault),
         ),
@@ -180,6 +266,7 @@ fn main() -> ExitCode {
             out,
             force,
             quiet,
+            no_report,
         } => {
             let pace = match Pace::parse(&pace) {
                 Ok(p) => p,
@@ -214,6 +301,7 @@ fn main() -> ExitCode {
                 force,
                 quiet,
                 notes,
+                report: !no_report,
             };
             run_command(req)
         }
@@ -240,6 +328,9 @@ fn run_command(req: RunRequest) -> ExitCode {
     match run::execute(&req, &dir, &run_id, &stop) {
         Ok(RunEnd::Done(m)) => {
             run::print_summary(&m, &dir);
+            if req.report {
+                run::write_report(&dir);
+            }
             ExitCode::SUCCESS
         }
         Ok(RunEnd::Signalled(code)) => {
@@ -256,15 +347,13 @@ fn run_command(req: RunRequest) -> ExitCode {
     }
 }
 
-fn reproduce_command(seed: u64, out: &std::path::Path) -> ExitCode {
-    use shoal_orchestrator::reproduce;
-    let mut base = match Scenario::paper() {
+fn reproduce_command(seeds: &str, out: &std::path::Path) -> ExitCode {
+    use shoal_orchestrator::{reproduce, sweep};
+    use std::io::IsTerminal;
+    let seeds_list = match sweep::parse_seeds(seeds) {
         Ok(s) => s,
         Err(e) => return invalid(e),
     };
-    if let Err(e) = base.set_seed(seed) {
-        return invalid(e);
-    }
     let stop = match Stop::install() {
         Ok(s) => s,
         Err(e) => {
@@ -272,11 +361,21 @@ fn reproduce_command(seed: u64, out: &std::path::Path) -> ExitCode {
             return ExitCode::from(3);
         }
     };
-    let runs = reproduce::runs_dir(seed);
-    let results = match reproduce::run_grid(&base, &reproduce::grid(), &runs, &stop) {
+    let bar = std::io::stderr()
+        .is_terminal()
+        .then(indicatif::ProgressBar::no_length);
+    let results = match reproduce::run_study(&seeds_list, &stop, &|section, done, total| {
+        if let Some(b) = &bar {
+            b.set_length(total as u64);
+            b.set_position(done as u64);
+            b.set_message(section.to_string());
+        } else if done == total {
+            eprintln!("reproduce: {section}: {total} runs done");
+        }
+    }) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {e}");
             return ExitCode::from(if stop.requested() {
                 stop.exit_code() as u8
             } else {
@@ -284,18 +383,15 @@ fn reproduce_command(seed: u64, out: &std::path::Path) -> ExitCode {
             });
         }
     };
-    let command = format!("shoal reproduce --seed {seed} --out {}", out.display());
-    let doc = reproduce::render(&results, seed, &command);
-    if let Err(e) = std::fs::write(out, doc) {
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let command = format!("shoal reproduce --seeds {seeds} --out {}", out.display());
+    if let Err(e) = std::fs::write(out, reproduce::render(&results, &command)) {
         eprintln!("error: {}: {e}", out.display());
         return ExitCode::from(3);
     }
-    println!(
-        "wrote {} ({} runs in {})",
-        out.display(),
-        results.len(),
-        runs.display()
-    );
+    println!("wrote {}", out.display());
     ExitCode::SUCCESS
 }
 
@@ -334,5 +430,196 @@ fn bench_command(what: BenchWhat) -> ExitCode {
                 }
             }
         }
+        BenchWhat::Lockstep {
+            json,
+            quick,
+            repeats,
+            sizes,
+            plot,
+            from,
+            comm,
+            channel,
+        } => {
+            if let (Some(dir), Some(file)) = (&plot, &from) {
+                return match bench::plots::from_files(dir, file, &comm, channel.as_deref()) {
+                    Ok(markdown) => {
+                        print!("{markdown}");
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => invalid(format!("{e:#}")),
+                };
+            }
+            if sizes.as_ref().is_some_and(|v| v.contains(&0)) {
+                return invalid("--sizes: every size must be at least 1 follower");
+            }
+            let opts = bench::lockstep::LockstepOpts {
+                quick,
+                repeats,
+                sizes,
+                progress: !json && std::io::stderr().is_terminal(),
+                ..Default::default()
+            };
+            match bench::lockstep::run_until(&opts, &|| !stop.requested()) {
+                Ok(report) => {
+                    if let Some(dir) = &plot {
+                        match bench::plots::draw(dir, &report, &comm, channel.as_deref()) {
+                            Ok(markdown) => print!("{markdown}"),
+                            Err(e) => {
+                                eprintln!("error: {e:#}");
+                                return ExitCode::from(3);
+                            }
+                        }
+                    } else if json {
+                        println!("{}", report.to_json());
+                    } else {
+                        print!("{}", report.table());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) if e.is::<bench::comm::Interrupted>() => {
+                    ExitCode::from(stop.exit_code() as u8)
+                }
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(3)
+                }
+            }
+        }
+        BenchWhat::Channel { json, quick } => {
+            let opts = bench::channel::ChannelOpts {
+                quick,
+                progress: !json && std::io::stderr().is_terminal(),
+                ..Default::default()
+            };
+            match bench::channel::run_until(&opts, &|| !stop.requested()) {
+                Ok(report) => {
+                    if json {
+                        println!("{}", report.to_json());
+                    } else {
+                        print!("{}", report.table());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) if e.is::<bench::comm::Interrupted>() => {
+                    ExitCode::from(stop.exit_code() as u8)
+                }
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(3)
+                }
+            }
+        }
+    }
+}
+
+fn sweep_command(
+    scenario: &str,
+    seeds: &str,
+    sets: &[String],
+    duration: Option<f64>,
+    out: Option<PathBuf>,
+    force: bool,
+) -> ExitCode {
+    use shoal_orchestrator::sweep;
+    use std::io::IsTerminal;
+    let mut base = match if scenario == "paper" {
+        Scenario::paper()
+    } else {
+        Scenario::load(std::path::Path::new(scenario))
+    } {
+        Ok(s) => s,
+        Err(e) => return invalid(e),
+    };
+    if let Some(d) = duration
+        && let Err(e) = base.clip_duration(d)
+    {
+        return invalid(e);
+    }
+    let seeds = match sweep::parse_seeds(seeds) {
+        Ok(s) => s,
+        Err(e) => return invalid(e),
+    };
+    let axes: Vec<sweep::Axis> = match sets.iter().map(|a| sweep::parse_set(a)).collect() {
+        Ok(a) => a,
+        Err(e) => return invalid(e),
+    };
+    let jobs = match sweep::plan(&base, &seeds, &sweep::settings(&axes)) {
+        Ok(j) => j,
+        Err(e) => return invalid(e),
+    };
+    let id = run::new_run_id();
+    let dir = match run::prepare_dir(
+        out.as_deref().or(Some(
+            &PathBuf::from("runs").join(format!("sweep-{}-{id}", base.name)),
+        )),
+        force,
+        &base.name,
+        &id,
+    ) {
+        Ok(d) => d,
+        Err(e) => return invalid(e),
+    };
+    let stop = match Stop::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(3);
+        }
+    };
+    let total = jobs.len();
+    println!(
+        "sweep {id}: {total} runs ({} settings × {} seeds) into {}",
+        total / seeds.len().max(1),
+        seeds.len(),
+        dir.display()
+    );
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new(total as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} runs ETA {eta}",
+        ) {
+            b.set_style(style);
+        }
+        b
+    });
+    let runs = sweep::run(jobs, &stop, &|done, _| {
+        if let Some(b) = &bar {
+            b.set_position(done as u64);
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if stop.requested() {
+        eprintln!("error: interrupted after {} of {total} runs", runs.len());
+        return ExitCode::from(stop.exit_code() as u8);
+    }
+    let md = sweep::markdown(&runs);
+    let header = format!(
+        "# Sweep of {} over seeds {}\n\nGenerated by `shoal sweep` ({} runs, inline engine).\n\n",
+        base.name,
+        seeds_label(&seeds),
+        runs.len()
+    );
+    if let Err(e) = sweep::write_csv(&runs, &axes, &dir.join("sweep.csv"))
+        .and_then(|()| std::fs::write(dir.join("sweep.md"), format!("{header}{md}")))
+    {
+        eprintln!("error: {}: {e}", dir.display());
+        return ExitCode::from(3);
+    }
+    print!("{md}");
+    println!(
+        "wrote {} and {}",
+        dir.join("sweep.csv").display(),
+        dir.join("sweep.md").display()
+    );
+    ExitCode::SUCCESS
+}
+
+fn seeds_label(seeds: &[u64]) -> String {
+    match (seeds.first(), seeds.last()) {
+        (Some(a), Some(b)) if a != b => format!("{a}..{b}"),
+        (Some(a), _) => a.to_string(),
+        _ => String::new(),
     }
 }

@@ -124,7 +124,7 @@ const INT_OR_NULL: &str = r#"{"type":["integer","null"]}"#;
 
 fn vehicle_state_schema() -> String {
     format!(
-        r#"{{"title":"shoal.VehicleState","description":"One vehicle at a recorded tick: full-layout pose [x,y,z,phi,theta,psi] (NED, rad) and body velocity, native-layout actuator vectors (channel names in the channel metadata), the true formation error and the controller telemetry","type":"object","properties":{{"t":{{"type":"number"}},"id":{{"type":"integer"}},"eta":{NUMBERS},"nu":{NUMBERS},"speed_mps":{{"type":"number"}},"err_m":{NUMBER_OR_NULL},"tau":{NUMBERS},"tau_act":{NUMBERS},"controller":{{"type":"string","enum":["none","waiting","daftc","unknown"]}},"triggered":{{"type":"boolean"}},"sigma":{NUMBER_OR_NULL},"xi_sq":{NUMBER_OR_NULL},"s_norm":{NUMBER_OR_NULL},"w_hat_norm":{NUMBER_OR_NULL},"lambda_hat":{NUMBERS},"bhat":{NUMBERS}}},"required":["t","id","eta","nu","speed_mps","err_m","tau","tau_act","controller","triggered"]}}"#
+        r#"{{"title":"shoal.VehicleState","description":"One vehicle at a recorded tick (its pose is on the pose topic): full-layout body velocity [u,v,w,p,q,r] over ground, native-layout actuator vectors (channel names in the channel metadata), the true formation error and the controller telemetry","type":"object","properties":{{"t":{{"type":"number"}},"id":{{"type":"integer"}},"nu":{NUMBERS},"speed_mps":{{"type":"number"}},"err_m":{NUMBER_OR_NULL},"tau":{NUMBERS},"tau_act":{NUMBERS},"controller":{{"type":"string","enum":["none","waiting","daftc","unknown"]}},"triggered":{{"type":"boolean"}},"sigma":{NUMBER_OR_NULL},"xi_sq":{NUMBER_OR_NULL},"s_norm":{NUMBER_OR_NULL},"w_hat_norm":{NUMBER_OR_NULL},"lambda_hat":{NUMBERS},"bhat":{NUMBERS}}},"required":["t","id","nu","speed_mps","err_m","tau","tau_act","controller","triggered"]}}"#
     )
 }
 
@@ -304,7 +304,10 @@ fn register(
         name: "shoal.run".into(),
         metadata: BTreeMap::from([
             ("dt_s".to_string(), format!("{dt}")),
-            ("frame".to_string(), "NED: x north, y east, z down".to_string()),
+            (
+                "frame".to_string(),
+                "NED: x north, y east, z down".to_string(),
+            ),
             (
                 "roster".to_string(),
                 serde_json::to_string(roster).unwrap_or_default(),
@@ -374,6 +377,8 @@ impl McapRecorder {
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(0)
+            // Level 1: about twice level 3's speed on this JSON for a file 10–20 % larger.
+            .compression_level(1)
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(mcap_err)?;
         let r = register(&mut writer, roster, dt).map_err(mcap_err)?;
@@ -655,8 +660,6 @@ fn state_json(
     buf.push_str("{\"t\":");
     num(buf, t);
     let _ = write!(buf, ",\"id\":{}", v.id);
-    buf.push_str(",\"eta\":");
-    array(buf, eta);
     buf.push_str(",\"nu\":");
     array(buf, nu);
     buf.push_str(",\"speed_mps\":");
@@ -769,7 +772,12 @@ mod tests {
         for k in 0..=30u64 {
             let mut events = vec![Event::new(k, EventKind::Topology).value(3.0)];
             if k % 3 == 0 {
-                events.push(Event::new(k, EventKind::Trigger).node(1).seq(k / 3).sent(0.0));
+                events.push(
+                    Event::new(k, EventKind::Trigger)
+                        .node(1)
+                        .seq(k / 3)
+                        .sent(0.0),
+                );
             }
             if k % 2 == 0 {
                 events.push(
@@ -783,7 +791,11 @@ mod tests {
                 );
             }
             if k == 7 {
-                events.push(Event::new(k, EventKind::Loss).link(0, 1).detail("link_down"));
+                events.push(
+                    Event::new(k, EventKind::Loss)
+                        .link(0, 1)
+                        .detail("link_down"),
+                );
                 events.push(Event::new(k, EventKind::FaultStart).node(1).value(0.75));
             }
             if let Err(e) = rec.events(k, &events) {
@@ -810,7 +822,11 @@ mod tests {
         for id in 0..=3 {
             assert_eq!(counts.get(&pose_topic(id)), 4, "pose of {id}");
         }
-        assert_eq!(counts.get(&state_topic(0)), 0, "the leader has no state topic");
+        assert_eq!(
+            counts.get(&state_topic(0)),
+            0,
+            "the leader has no state topic"
+        );
         assert_eq!(counts.get(&state_topic(2)), 4);
         assert_eq!(counts.get(TF_TOPIC), 4);
         assert_eq!(counts.get(TOPOLOGY_TOPIC), 31);
@@ -847,7 +863,11 @@ mod tests {
             .values()
             .filter(|c| c.topic.ends_with("/pose"))
             .collect();
-        assert_eq!(pose_channels.len(), 4, "one pose channel per vehicle, leader included");
+        assert_eq!(
+            pose_channels.len(),
+            4,
+            "one pose channel per vehicle, leader included"
+        );
         for c in &pose_channels {
             let schema = c.schema.as_ref().unwrap_or_else(|| panic!("schema"));
             assert_eq!(schema.name, "foxglove.PoseInFrame");
@@ -862,7 +882,11 @@ mod tests {
             let m = m.unwrap_or_else(|e| panic!("{e}"));
             *seen.entry(m.channel.topic.clone()).or_default() += 1;
             let prev = last_time.insert(m.channel.id, m.log_time).unwrap_or(0);
-            assert!(m.log_time >= prev, "log_time goes forward on {}", m.channel.topic);
+            assert!(
+                m.log_time >= prev,
+                "log_time goes forward on {}",
+                m.channel.topic
+            );
             let v: serde_json::Value = serde_json::from_slice(&m.data)
                 .unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
             if m.channel.topic == "/vehicle/1/pose" && m.log_time == 100_000_000 {
@@ -883,7 +907,10 @@ mod tests {
                 assert_eq!(v["triggered"], true);
                 // AUV 2 at t = 0: p = (0, 2, 0.3), the leader at the origin, h = (−20, 5, 0).
                 let err = v["err_m"].as_f64().unwrap_or(f64::NAN);
-                assert!((err - (400.0f64 + 9.0 + 0.09).sqrt()).abs() < 1e-12, "{err}");
+                assert!(
+                    (err - (400.0f64 + 9.0 + 0.09).sqrt()).abs() < 1e-12,
+                    "{err}"
+                );
             }
             if m.channel.topic == DELIVERY_TOPIC && m.log_time == 0 {
                 assert_eq!(v["detail"], "a \"quoted\", detail");
@@ -900,13 +927,17 @@ mod tests {
     fn a_wrong_record_count_is_an_error_naming_the_file() {
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let path = dir.path().join("r.mcap");
-        let mut rec = McapRecorder::create(&path, &roster(), 0.01).unwrap_or_else(|e| panic!("{e}"));
+        let mut rec =
+            McapRecorder::create(&path, &roster(), 0.01).unwrap_or_else(|e| panic!("{e}"));
         let err = rec
             .poses(0, &[0.0; 6], &[record(1, 3, 0)])
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();
-        assert!(err.contains("r.mcap") && err.contains("1 vehicle records"), "{err}");
+        assert!(
+            err.contains("r.mcap") && err.contains("1 vehicle records"),
+            "{err}"
+        );
         let err = McapRecorder::create(&dir.path().join("no/such/dir/r.mcap"), &roster(), 0.01)
             .err()
             .map(|e| e.to_string())
@@ -964,6 +995,61 @@ mod tests {
             "{}\n{}",
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
+        );
+    }
+
+    /// What a recording costs on the paper run's traffic (80 000 ticks, poses every 10 ticks, a
+    /// topology redraw every tick, a delivery or a loss every other): run with
+    /// `cargo test --release -p shoal-orchestrator --lib mcap_cost -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn mcap_cost_of_a_paper_run() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let path = dir.path().join("r.mcap");
+        let started = std::time::Instant::now();
+        let mut rec =
+            McapRecorder::create(&path, &roster(), 0.01).unwrap_or_else(|e| panic!("{e}"));
+        let mut events = Vec::new();
+        for k in 0..=80_000u64 {
+            events.clear();
+            events.push(
+                Event::new(k, EventKind::Topology)
+                    .value(21.0)
+                    .detail("attempts=1"),
+            );
+            if k % 2 == 0 {
+                events.push(
+                    Event::new(k, EventKind::Delivery)
+                        .node(1)
+                        .link(0, 1)
+                        .seq(k)
+                        .sent(k as f64 * 0.01 - 0.2)
+                        .arrival(k as f64 * 0.01 - 0.01),
+                );
+            }
+            if k % 10 == 0 {
+                events.push(
+                    Event::new(k, EventKind::Trigger)
+                        .node(0)
+                        .seq(k / 10)
+                        .sent(0.0),
+                );
+            }
+            rec.events(k, &events).unwrap_or_else(|e| panic!("{e}"));
+            if k % 10 == 0 {
+                let records = [record(1, 3, k), record(2, 6, k), record(3, 6, k)];
+                rec.poses(k, &[k as f64 * 0.03, 0.0, 0.0, 0.0, 0.0, 0.2], &records)
+                    .unwrap_or_else(|e| panic!("{e}"));
+            }
+        }
+        let counts = rec.finish().unwrap_or_else(|e| panic!("{e}"));
+        let secs = started.elapsed().as_secs_f64();
+        let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        eprintln!(
+            "{} messages in {secs:.3} s ({:.0} ns each), {} bytes",
+            counts.total(),
+            secs * 1e9 / counts.total() as f64,
+            size
         );
     }
 }

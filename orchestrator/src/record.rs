@@ -16,6 +16,7 @@ use shoal_channel::{
     VehicleRecord, VehicleState, full_index,
 };
 
+use crate::mcap_out::McapRecorder;
 use crate::metrics::{Communication, ErrorStats, FaultMetrics, FollowerMetrics};
 use crate::roster::{Role, Roster, channel_names};
 
@@ -71,8 +72,11 @@ struct FaultTrack {
 
 pub struct Recorder {
     setup: RecorderSetup,
-    trajectory: BufWriter<File>,
-    events: BufWriter<File>,
+    /// None for a metrics-only recorder (sweeps).
+    trajectory: Option<BufWriter<File>>,
+    events: Option<BufWriter<File>>,
+    /// `trajectory.mcap`, for Foxglove, written on its own thread.
+    mcap: Option<McapThread>,
     digest: Sha256,
     line: String,
     vehicles: Vec<VehicleTrack>,
@@ -103,6 +107,24 @@ impl Recorder {
         let mut events = BufWriter::with_capacity(1 << 20, File::create(dir.join("events.csv"))?);
         writeln!(trajectory, "{TRAJECTORY_HEADER}")?;
         writeln!(events, "{EVENTS_HEADER}")?;
+        let mcap = McapRecorder::create(&dir.join("trajectory.mcap"), &setup.roster, setup.dt)
+            .map_err(io::Error::other)?;
+        let mut r = Self::with_files(setup, Some(trajectory), Some(events));
+        r.mcap = Some(McapThread::spawn(mcap)?);
+        Ok(r)
+    }
+
+    /// A recorder that keeps the metrics and the digest but writes no file (sweeps: the
+    /// formatting is most of its cost).
+    pub fn metrics_only(setup: RecorderSetup) -> Self {
+        Self::with_files(setup, None, None)
+    }
+
+    fn with_files(
+        setup: RecorderSetup,
+        trajectory: Option<BufWriter<File>>,
+        events: Option<BufWriter<File>>,
+    ) -> Self {
         let vehicles = setup
             .roster
             .vehicles()
@@ -137,7 +159,8 @@ impl Recorder {
             })
             .collect();
         let leader_period = period_ticks(setup.leader_period_s, setup.dt);
-        Ok(Self {
+        Self {
+            mcap: None,
             trajectory,
             events,
             digest: Sha256::new(),
@@ -159,7 +182,7 @@ impl Recorder {
             },
             last_tick: None,
             setup,
-        })
+        }
     }
 
     /// A fault injected into the running simulation (its start tick is still ahead of the
@@ -309,12 +332,24 @@ impl Recorder {
         self.write_events()?;
         self.write_rows(k, &lead, &records)?;
         self.last_tick = Some(k);
-        self.flush()
+        self.flush()?;
+        if let Some(m) = self.mcap.take() {
+            m.finish()?;
+        }
+        Ok(())
     }
 
     pub fn flush(&mut self) -> io::Result<()> {
-        self.trajectory.flush()?;
-        self.events.flush()
+        if let Some(m) = self.mcap.as_mut() {
+            m.flush()?;
+        }
+        if let Some(t) = self.trajectory.as_mut() {
+            t.flush()?;
+        }
+        if let Some(e) = self.events.as_mut() {
+            e.flush()?;
+        }
+        Ok(())
     }
 
     fn digest_tick<'a>(
@@ -398,6 +433,16 @@ impl Recorder {
         lead: &LeaderState,
         records: &[VehicleRecord],
     ) -> io::Result<()> {
+        if let Some(m) = self.mcap.as_mut() {
+            m.send(McapInput::Poses {
+                k,
+                leader_eta: lead.eta,
+                records: records.to_vec(),
+            })?;
+        }
+        if self.trajectory.is_none() {
+            return Ok(());
+        }
         let t = tick_time(k, self.setup.dt);
         let line = &mut self.line;
         line.clear();
@@ -443,13 +488,34 @@ impl Recorder {
             }
             line.push('\n');
         }
-        self.trajectory.write_all(line.as_bytes())
+        match self.trajectory.as_mut() {
+            Some(t) => t.write_all(line.as_bytes()),
+            None => Ok(()),
+        }
     }
 
     fn write_events(&mut self) -> io::Result<()> {
+        if self.events.is_none() {
+            return Ok(());
+        }
         // A tick's events in a fixed kind order; within a kind, production order (which is the
         // same in both engines).
         self.pending.sort_by_key(|e| e.kind);
+        if let (Some(m), Some(first)) = (self.mcap.as_mut(), self.pending.first()) {
+            // The topology is redrawn every tick: that stays in events.csv, not in Foxglove.
+            let events: Vec<Event> = self
+                .pending
+                .iter()
+                .filter(|e| e.kind() != Some(EventKind::Topology))
+                .copied()
+                .collect();
+            if !events.is_empty() {
+                m.send(McapInput::Events {
+                    k: first.tick,
+                    events,
+                })?;
+            }
+        }
         let line = &mut self.line;
         line.clear();
         for e in &self.pending {
@@ -480,7 +546,10 @@ impl Recorder {
             }
             line.push('\n');
         }
-        self.events.write_all(line.as_bytes())
+        match self.events.as_mut() {
+            Some(e) => e.write_all(line.as_bytes()),
+            None => Ok(()),
+        }
     }
 
     /// The figures of every follower and fault, and the communication block.
@@ -813,6 +882,88 @@ impl RecorderThread {
         match self.handle.take().map(|h| h.join()) {
             Some(Ok(r)) => r,
             _ => Err(io::Error::other("the recorder thread panicked")),
+        }
+    }
+}
+
+enum McapInput {
+    Poses {
+        k: u64,
+        leader_eta: [f64; 6],
+        records: Vec<VehicleRecord>,
+    },
+    Events {
+        k: u64,
+        events: Vec<Event>,
+    },
+    Flush(crossbeam::channel::Sender<io::Result<()>>),
+}
+
+/// The MCAP writer on a thread of its own: JSON and zstd cost about as much as the CSVs, and
+/// the recorder thread must keep up with the inline engine.
+struct McapThread {
+    tx: Option<crossbeam::channel::Sender<McapInput>>,
+    handle: Option<std::thread::JoinHandle<io::Result<()>>>,
+}
+
+impl McapThread {
+    fn spawn(mut mcap: McapRecorder) -> io::Result<Self> {
+        let (tx, rx) = crossbeam::channel::bounded::<McapInput>(4096);
+        let handle =
+            std::thread::Builder::new()
+                .name("mcap".into())
+                .spawn(move || -> io::Result<()> {
+                    for input in rx {
+                        match input {
+                            McapInput::Poses {
+                                k,
+                                leader_eta,
+                                records,
+                            } => mcap
+                                .poses(k, &leader_eta, &records)
+                                .map_err(io::Error::other)?,
+                            McapInput::Events { k, events } => {
+                                mcap.events(k, &events).map_err(io::Error::other)?
+                            }
+                            McapInput::Flush(done) => {
+                                let _ = done.send(mcap.flush().map_err(io::Error::other));
+                            }
+                        }
+                    }
+                    mcap.finish().map(|_| ()).map_err(io::Error::other)
+                })?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+        })
+    }
+
+    fn send(&mut self, input: McapInput) -> io::Result<()> {
+        if self.tx.as_ref().is_some_and(|tx| tx.send(input).is_ok()) {
+            return Ok(());
+        }
+        Err(self.join_error())
+    }
+
+    fn join_error(&mut self) -> io::Error {
+        self.tx = None;
+        match self.handle.take().map(|h| h.join()) {
+            Some(Ok(Err(e))) => e,
+            _ => io::Error::other("the MCAP writer stopped"),
+        }
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        let (done_tx, done_rx) = crossbeam::channel::bounded(1);
+        self.send(McapInput::Flush(done_tx))?;
+        done_rx.recv().map_err(|_| self.join_error())?
+    }
+
+    fn finish(mut self) -> io::Result<()> {
+        self.tx = None;
+        match self.handle.take().map(|h| h.join()) {
+            Some(Ok(r)) => r,
+            _ => Err(io::Error::other("the MCAP writer panicked")),
         }
     }
 }

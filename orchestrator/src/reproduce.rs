@@ -1,240 +1,233 @@
-//! `shoal reproduce`: runs the paper scenario under every trigger setting in both reference modes
-//! and writes `docs/reproduction.md` from the measured metrics – the document is the output of
-//! this command, never typed by hand.
+//! `shoal reproduce --seeds 1..20`: the documented study behind `docs/reproduction.md`, written by
+//! this command, never by hand. Four sweeps on the inline engine (all cores, metrics only):
+//! the paper scenario over every seed (Table 2 as mean ± sd); every trigger and hold in both
+//! reference modes; a sweep of the DETM parameters (α, γ, σ_min) in consensus mode, where the
+//! samples enter the control law; and two probes of the paper scenario (no nominal feed-forward;
+//! no current).
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
 
-use anyhow::Context;
-
-use crate::metrics::Metrics;
-use crate::run::{self, EngineKind, RunEnd, RunRequest, Stop};
+use crate::metrics::{FaultMetrics, Metrics};
+use crate::run::Stop;
 use crate::scenario::Scenario;
 use crate::summary::{PAPER_FAULT_PEAK_M, PAPER_REDUCTION, PAPER_TABLE2};
+use crate::sweep::{self, Axis, Setting, SweepRun, mean_sd, pm, worst_rmse};
 
-/// One configuration of the grid.
-#[derive(Debug, Clone)]
-pub struct Setting {
-    pub label: String,
-    pub sets: Vec<(String, String)>,
+/// The RMSE bound of the paper's claim (and of the DETM sweep's search).
+pub const RMSE_BOUND_M: f64 = 0.15;
+
+/// Every sweep of the study.
+pub struct StudyResults {
+    pub seeds: Vec<u64>,
+    pub paper: Vec<SweepRun>,
+    pub triggers: Vec<SweepRun>,
+    pub detm: Vec<SweepRun>,
+    pub probes: Vec<SweepRun>,
 }
 
-fn setting(label: &str, sets: &[(&str, &str)]) -> Setting {
-    Setting {
-        label: label.into(),
-        sets: sets
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.to_string()))
-            .collect(),
-    }
+fn set(pairs: &[(&str, &str)]) -> Setting {
+    pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect()
 }
 
-/// Both reference modes × (the dynamic trigger with each hold, the static and periodic baselines
-/// with the paper's zero-order hold and with the formation hold). The first entry is the paper
-/// scenario itself (SPEC §3).
-pub fn grid() -> Vec<Setting> {
+/// Both reference modes × (the dynamic trigger with each hold, the static and periodic
+/// baselines with the paper's zero-order hold and with the formation hold).
+pub fn trigger_settings() -> Vec<Setting> {
     let mut out = Vec::new();
-    for mode in ["leader", "consensus"] {
+    for mode in ["consensus", "leader"] {
         for hold in ["formation", "predictive", "zoh"] {
-            out.push(setting(
-                &format!("{mode} / dynamic / {hold}"),
-                &[
-                    ("control.reference", mode),
-                    ("trigger.kind", "dynamic"),
-                    ("trigger.hold", hold),
-                ],
-            ));
+            out.push(set(&[
+                ("control.reference", mode),
+                ("trigger.kind", "dynamic"),
+                ("trigger.hold", hold),
+            ]));
         }
         for kind in ["static", "periodic"] {
-            for hold in ["zoh", "formation"] {
-                out.push(setting(
-                    &format!("{mode} / {kind} / {hold}"),
-                    &[
-                        ("control.reference", mode),
-                        ("trigger.kind", kind),
-                        ("trigger.hold", hold),
-                    ],
-                ));
+            for hold in ["formation", "zoh"] {
+                out.push(set(&[
+                    ("control.reference", mode),
+                    ("trigger.kind", kind),
+                    ("trigger.hold", hold),
+                ]));
             }
         }
     }
-    // Two probes of the paper scenario: the network alone (the paper's eq. 21, no nominal
-    // feed-forward) and no current (what the current does to the λ̂ identification).
-    out.push(setting(
-        "leader / dynamic / formation, feedforward none",
-        &[("control.feedforward", "none")],
-    ));
-    out.push(setting(
-        "leader / dynamic / formation, no current",
-        &[("environment.current_ned_mps", "[0.0, 0.0, 0.0]")],
-    ));
     out
 }
 
-/// Run every setting (on all cores), keeping each run folder under `runs_dir`.
-/// A run's metrics, or why it did not finish (a divergence is a result, not an error).
-pub type Outcome = Result<Metrics, String>;
+/// α × γ × σ_min around the paper's (0.5, 5, 0.001), consensus mode, formation hold.
+pub fn detm_axes() -> Vec<Axis> {
+    let axis = |k: &str, v: &[&str]| Axis {
+        key: k.into(),
+        values: v.iter().map(|s| s.to_string()).collect(),
+    };
+    vec![
+        axis("control.reference", &["consensus"]),
+        axis("trigger.alpha", &["0.25", "0.5", "1.0"]),
+        axis("trigger.gamma", &["1.0", "2.5", "5.0"]),
+        axis("trigger.sigma_min", &["0.001", "0.01", "0.1"]),
+    ]
+}
 
-pub fn run_grid(
-    base: &Scenario,
-    settings: &[Setting],
-    runs_dir: &Path,
+pub fn probe_settings() -> Vec<Setting> {
+    vec![
+        set(&[("control.feedforward", "none")]),
+        set(&[("environment.current_ned_mps", "[0.0, 0.0, 0.0]")]),
+    ]
+}
+
+/// Run the whole study. `progress(section, done, total)`.
+pub fn run_study(
+    seeds: &[u64],
     stop: &Stop,
-) -> anyhow::Result<Vec<(Setting, Outcome)>> {
-    std::fs::create_dir_all(runs_dir)
-        .with_context(|| format!("{}: creating", runs_dir.display()))?;
-    let mut jobs = Vec::new();
-    for (i, s) in settings.iter().enumerate() {
-        let mut sc = base.clone();
-        for (k, v) in &s.sets {
-            sc = sc.with_set(k, v).map_err(|e| anyhow::anyhow!("{e}"))?;
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> Result<StudyResults, String> {
+    let base = Scenario::paper().map_err(|e| e.to_string())?;
+    let section = |name: &str, settings: &[Setting]| -> Result<Vec<SweepRun>, String> {
+        let jobs = sweep::plan(&base, seeds, settings)?;
+        let runs = sweep::run(jobs, stop, &|d, t| progress(name, d, t));
+        if stop.requested() {
+            return Err("interrupted".into());
         }
-        let slug: String = s
-            .label
-            .chars()
-            .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
-            .collect();
-        jobs.push((i, s.clone(), sc, runs_dir.join(format!("{i:02}-{slug}"))));
+        Ok(runs)
+    };
+    Ok(StudyResults {
+        seeds: seeds.to_vec(),
+        paper: section("paper scenario", &[Vec::new()])?,
+        triggers: section("triggers and holds", &trigger_settings())?,
+        detm: section("DETM parameters", &sweep::settings(&detm_axes()))?,
+        probes: section("probes", &probe_settings())?,
+    })
+}
+
+fn ok(runs: &[SweepRun]) -> Vec<&Metrics> {
+    runs.iter()
+        .filter_map(|r| r.outcome.as_ref().ok())
+        .collect()
+}
+
+fn of(runs: &[SweepRun], setting: &Setting) -> Vec<SweepRun> {
+    runs.iter()
+        .filter(|r| &r.setting == setting)
+        .cloned()
+        .collect()
+}
+
+fn fault_of(m: &Metrics, target: u32) -> Option<&FaultMetrics> {
+    m.faults.iter().find(|f| f.target == Some(target))
+}
+
+fn col(ms: &[&Metrics], f: impl Fn(&Metrics) -> Option<f64>) -> Vec<f64> {
+    ms.iter().filter_map(|m| f(m)).collect()
+}
+
+fn mean_of(ms: &[&Metrics], f: impl Fn(&Metrics) -> Option<f64>) -> Option<f64> {
+    mean_sd(&col(ms, f)).map(|(m, _)| m)
+}
+
+fn diverged(runs: &[SweepRun]) -> String {
+    let bad: Vec<String> = runs
+        .iter()
+        .filter(|r| r.outcome.is_err())
+        .map(|r| r.seed.to_string())
+        .collect();
+    if bad.is_empty() {
+        String::new()
+    } else {
+        format!(" (diverged: seed {})", bad.join(", "))
     }
-    let workers = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(jobs.len().max(1));
-    let queue = std::sync::Mutex::new(jobs.into_iter());
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|scope| -> anyhow::Result<()> {
-        let handles: Vec<_> = (0..workers)
-            .map(|_| {
-                scope.spawn(|| -> anyhow::Result<()> {
-                    loop {
-                        let next = queue
-                            .lock()
-                            .map_err(|_| anyhow::anyhow!("worker poisoned"))?
-                            .next();
-                        let Some((i, s, sc, dir)) = next else {
-                            return Ok(());
-                        };
-                        let dir = run::prepare_dir(Some(&dir), true, &sc.name, "")
-                            .map_err(anyhow::Error::msg)?;
-                        let req = RunRequest {
-                            scenario: sc,
-                            engine: EngineKind::Inline,
-                            pace: crate::processes::engine::Pace::Max,
-                            out: None,
-                            force: true,
-                            quiet: true,
-                            notes: vec![],
-                        };
-                        eprintln!("reproduce: {} ...", s.label);
-                        let outcome =
-                            match run::execute(&req, &dir, &format!("reproduce-{i:02}"), stop) {
-                                Ok(RunEnd::Done(m)) => Ok(*m),
-                                Ok(RunEnd::Signalled(_)) => anyhow::bail!("interrupted"),
-                                Err(e) => Err(format!("{e:#}")),
-                            };
-                        results
-                            .lock()
-                            .map_err(|_| anyhow::anyhow!("poisoned"))?
-                            .push((i, s, outcome));
-                    }
-                })
-            })
-            .collect();
-        for h in handles {
-            h.join()
-                .map_err(|_| anyhow::anyhow!("a reproduction worker panicked"))??;
-        }
-        Ok(())
-    })?;
-    let mut results = results
-        .into_inner()
-        .map_err(|_| anyhow::anyhow!("poisoned"))?;
-    results.sort_by_key(|(i, _, _)| *i);
-    Ok(results.into_iter().map(|(_, s, m)| (s, m)).collect())
 }
 
-fn f(v: Option<f64>, prec: usize) -> String {
-    v.map_or_else(|| "–".into(), |x| format!("{x:.prec$}"))
-}
-
-fn fault(m: &Metrics, target: u32) -> Option<&crate::metrics::FaultMetrics> {
-    m.faults.iter().find(|x| x.target == Some(target))
+fn label(s: &Setting) -> String {
+    s.iter()
+        .map(|(_, v)| v.as_str())
+        .collect::<Vec<_>>()
+        .join(" / ")
 }
 
 /// The markdown document.
-pub fn render(results: &[(Setting, Outcome)], seed: u64, command: &str) -> String {
+pub fn render(r: &StudyResults, command: &str) -> String {
     let mut s = String::new();
-    let Some((_, first)) = results.first() else {
+    let paper = ok(&r.paper);
+    let Some(first) = paper.first() else {
+        let _ = writeln!(
+            s,
+            "# Reproducing the paper's Table 2\n\nNo run of the paper scenario finished{}.",
+            diverged(&r.paper)
+        );
         return s;
     };
-    let paper = match first {
-        Ok(m) => m,
-        Err(e) => {
-            let _ = writeln!(
-                s,
-                "# Reproducing the paper's Table 2\n\nThe paper scenario did not finish: {e}"
-            );
-            return s;
-        }
+    let seeds = match (r.seeds.first(), r.seeds.last()) {
+        (Some(a), Some(b)) => format!("{a}..{b}"),
+        _ => String::new(),
     };
     let _ = writeln!(s, "# Reproducing the paper's Table 2\n");
     let _ = writeln!(
         s,
-        "Generated by `{command}` with shoal {} (git {}), inline engine, seed {seed}, {} s at dt = {} s, on {} ({} cores). \
-         Do not edit by hand: rerun the command. Every run folder is kept under `runs/` for inspection.\n",
-        paper.shoal_version,
-        paper.git,
-        paper.duration_s,
-        paper.dt_s,
-        paper.hardware.cpu,
-        paper.hardware.cores
+        "Generated by `{command}` with shoal {} (git {}): {} seeds ({seeds}), inline engine, {} s at dt = {} s each, on {} \
+         ({} cores). Every figure is mean ± sd over the seeds (sample sd); a run that diverged is counted apart, never \
+         averaged in. Do not edit by hand: rerun the command (about {} runs, a few minutes on two cores).\n",
+        first.shoal_version,
+        first.git,
+        r.seeds.len(),
+        first.duration_s,
+        first.dt_s,
+        first.hardware.cpu,
+        first.hardware.cores,
+        r.paper.len() + r.triggers.len() + r.detm.len() + r.probes.len()
     );
+
+    // 1. Table 2.
     let _ = writeln!(
         s,
-        "## The paper scenario (SPEC §3): leader reference, dynamic trigger, formation hold\n"
+        "## The paper scenario (SPEC §3): leader reference, dynamic trigger, formation hold\n\n{} of {} runs finished{}.\n",
+        paper.len(),
+        r.paper.len(),
+        diverged(&r.paper)
     );
     let _ = write!(s, "| | |");
     for p in PAPER_TABLE2 {
         let _ = write!(s, " {} |", p.name);
     }
     let _ = writeln!(s, "\n|---|---|---|---|---|---|---|");
-    type Cell<'a> = &'a dyn Fn(usize) -> String;
-    let rows: [(&str, Cell, Cell); 4] = [
+    let by_follower =
+        |i: usize, f: &dyn Fn(&crate::metrics::FollowerMetrics) -> Option<f64>| -> Vec<f64> {
+            paper
+                .iter()
+                .filter_map(|m| m.followers.get(i).and_then(f))
+                .collect()
+        };
+    type Row<'a> = (
+        &'a str,
+        &'a dyn Fn(usize) -> String,
+        &'a dyn Fn(usize) -> String,
+    );
+    let rows: [Row; 4] = [
         (
             "RMSE (m)",
             &|i| format!("{:.2}", PAPER_TABLE2[i].rmse_m),
-            &|i| f(paper.followers.get(i).and_then(|x| x.rmse_m), 4),
+            &|i| pm(&by_follower(i, &|f| f.rmse_m), 4),
         ),
         (
             "MAE (m)",
             &|i| format!("{:.2}", PAPER_TABLE2[i].mae_m),
-            &|i| f(paper.followers.get(i).and_then(|x| x.mae_m), 4),
+            &|i| pm(&by_follower(i, &|f| f.mae_m), 4),
         ),
         (
             "triggers in 800 s",
             &|i| PAPER_TABLE2[i].triggers.to_string(),
-            &|i| {
-                paper
-                    .followers
-                    .get(i)
-                    .map_or_else(|| "–".into(), |x| x.triggers.to_string())
-            },
+            &|i| pm(&by_follower(i, &|f| Some(f.triggers as f64)), 1),
         ),
         (
             "mean trigger interval (s)",
             &|i| format!("{:.1}", PAPER_TABLE2[i].mean_interval_s),
-            &|i| {
-                f(
-                    paper
-                        .followers
-                        .get(i)
-                        .and_then(|x| x.mean_trigger_interval_s),
-                    1,
-                )
-            },
+            &|i| pm(&by_follower(i, &|f| f.mean_trigger_interval_s), 1),
         ),
     ];
-    for (label, p, o) in rows {
-        let _ = write!(s, "| {label} | paper |");
+    for (name, p, o) in rows {
+        let _ = write!(s, "| {name} | paper |");
         for i in 0..5 {
             let _ = write!(s, " {} |", p(i));
         }
@@ -244,281 +237,382 @@ pub fn render(results: &[(Setting, Outcome)], seed: u64, command: &str) -> Strin
         }
         s.push('\n');
     }
-    let c = &paper.communication;
+    let reduction = col(&paper, |m| m.communication.reduction.map(|x| 100.0 * x));
     let _ = writeln!(
         s,
-        "\nCommunication: {} follower samples against {} for 10 Hz periodic broadcasting, a reduction of **{}** (paper ≈ {:.1} %). \
-         The leader's own 10 Hz broadcast ({} samples) is counted apart, as in the paper.\n",
-        c.follower_triggers,
-        c.periodic_baseline,
-        c.reduction
-            .map_or_else(|| "–".into(), |r| format!("{:.2} %", 100.0 * r)),
-        100.0 * PAPER_REDUCTION,
-        c.leader_samples_sent
+        "\nCommunication: {} follower samples per run against {} for 10 Hz periodic broadcasting, a reduction of \
+         **{} %** (paper ≈ {:.1} %). The leader's own 10 Hz broadcast is counted apart, as in the paper.\n",
+        pm(
+            &col(&paper, |m| Some(m.communication.follower_triggers as f64)),
+            1
+        ),
+        first.communication.periodic_baseline,
+        pm(&reduction, 2),
+        100.0 * PAPER_REDUCTION
     );
-    let usv2 = fault(paper, 2);
-    let auv4 = fault(paper, 4);
     let _ = writeln!(s, "| fault | paper | shoal |\n|---|---|---|");
+    let f2 = |g: &dyn Fn(&FaultMetrics) -> Option<f64>| col(&paper, |m| fault_of(m, 2).and_then(g));
+    let f4 = |g: &dyn Fn(&FaultMetrics) -> Option<f64>| col(&paper, |m| fault_of(m, 4).and_then(g));
     let _ = writeln!(
         s,
         "| USV 2 surge effectiveness 0.75 at 300 s: peak error in [300, 350] s | 0.19 m (≤ {PAPER_FAULT_PEAK_M}) | {} m |",
-        f(usv2.and_then(|x| x.peak_error_m), 4)
+        pm(&f2(&|f| f.peak_error_m), 4)
     );
     let _ = writeln!(
         s,
         "| USV 2 surge λ̂ after the fault | → 0.75 (Fig. 9) | {} |",
-        f(usv2.and_then(|x| x.lambda_hat_after), 3)
+        pm(&f2(&|f| f.lambda_hat_after), 3)
     );
     let _ = writeln!(
         s,
         "| AUV 4 yaw bias +5 N·m at 500 s: peak error in [500, 550] s | 0.18 m | {} m |",
-        f(auv4.and_then(|x| x.peak_error_m), 4)
+        pm(&f4(&|f| f.peak_error_m), 4)
     );
     let _ = writeln!(
         s,
         "| AUV 4 yaw `bhat_shift` (b̂ over [540, 550] s minus over [490, 500] s) | learns the bias (Fig. 9) | {} N·m |",
-        f(auv4.and_then(|x| x.bhat_shift), 3)
+        pm(&f4(&|f| f.bhat_shift), 3)
     );
     let _ = writeln!(
         s,
         "| recovery (error back below 1.5× its pre-fault RMSE for 10 s) | \"quickly suppressed\" | USV 2 {} s, AUV 4 {} s |\n",
-        f(usv2.and_then(|x| x.recovery_s), 1),
-        f(auv4.and_then(|x| x.recovery_s), 1)
+        pm(&f2(&|f| f.recovery_s), 1),
+        pm(&f4(&|f| f.recovery_s), 1)
     );
 
-    let _ = writeln!(s, "## Every trigger setting in both reference modes\n");
+    // 2. Triggers and holds.
     let _ = writeln!(
         s,
-        "Same scenario, seed and faults; only `control.reference`, `trigger.kind` and `trigger.hold` change \
-         (static threshold 1.0, periodic 0.1 s). RMSE and MAE are over [100, 800] s; triggers per follower over the whole run.\n"
+        "## Communication against error: every trigger and hold, both reference modes\n"
     );
     let _ = writeln!(
         s,
-        "| reference / trigger / hold | RMSE (m) USV 1, USV 2, AUV 3, AUV 4, AUV 5 | worst MAE (m) | triggers per follower | reduction | peak USV 2 / AUV 4 (m) | λ̂ USV 2 | b̂ shift AUV 4 |"
+        "Same scenario and faults; only `control.reference`, `trigger.kind` and `trigger.hold` change (static threshold \
+         1.0, periodic 0.1 s). In `consensus` mode the neighbours' reconstructed states enter the control law, so the \
+         trigger and the hold shape the error; in `leader` mode they only decide how much is sent (the errors are \
+         millimetres whatever the trigger). RMSE over [100, 800] s, triggers per follower over the whole run.\n"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
-    for (set, outcome) in results {
-        let m = match outcome {
-            Ok(m) => m,
-            Err(e) => {
-                let _ = writeln!(
-                    s,
-                    "| {} | did not finish: {} | | | | | | |",
-                    set.label,
-                    e.replace('|', "/")
-                );
-                continue;
-            }
-        };
-        let rmse: Vec<String> = m.followers.iter().map(|x| f(x.rmse_m, 3)).collect();
-        let mae = m
-            .followers
-            .iter()
-            .filter_map(|x| x.mae_m)
-            .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.max(b))));
-        let trig: Vec<String> = m.followers.iter().map(|x| x.triggers.to_string()).collect();
+    let _ = writeln!(
+        s,
+        "| reference / trigger / hold | runs ok | mean RMSE (m) | worst follower RMSE (m) | triggers per follower | reduction (%) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    for setting in trigger_settings() {
+        let runs = of(&r.triggers, &setting);
+        let ms = ok(&runs);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} / {} | {} | {} |",
-            set.label,
-            rmse.join(", "),
-            f(mae, 3),
-            trig.join(", "),
-            m.communication
-                .reduction
-                .map_or_else(|| "–".into(), |r| format!("{:.2} %", 100.0 * r)),
-            f(fault(m, 2).and_then(|x| x.peak_error_m), 3),
-            f(fault(m, 4).and_then(|x| x.peak_error_m), 3),
-            f(fault(m, 2).and_then(|x| x.lambda_hat_after), 3),
-            f(fault(m, 4).and_then(|x| x.bhat_shift), 2),
+            "| {} | {}/{}{} | {} | {} | {} | {} |",
+            label(&setting),
+            ms.len(),
+            runs.len(),
+            diverged(&runs),
+            pm(&col(&ms, sweep::mean_rmse), 4),
+            pm(&col(&ms, worst_rmse), 4),
+            pm(&col(&ms, |m| Some(sweep::triggers_per_follower(m))), 1),
+            pm(
+                &col(&ms, |m| m.communication.reduction.map(|x| 100.0 * x)),
+                2
+            ),
         );
     }
-    s.push('\n');
-    notes(&mut s, results);
+
+    // 3. DETM parameters.
+    let _ = writeln!(s, "\n## The DETM parameters in consensus mode\n");
+    let _ = writeln!(
+        s,
+        "α, γ and σ_min of eq. 17 (the paper's: α = 0.5, γ = 5, σ_min = 0.001; β = 1, σ(0) = 10 unchanged), consensus \
+         mode, formation hold. Sorted by communication; the setting with the least communication whose mean worst-follower \
+         RMSE stays at or below {RMSE_BOUND_M} m is marked.\n"
+    );
+    let mut rows: Vec<(Setting, Vec<SweepRun>)> = sweep::settings(&detm_axes())
+        .into_iter()
+        .map(|st| (st.clone(), of(&r.detm, &st)))
+        .collect();
+    let trig = |runs: &[SweepRun]| {
+        mean_of(&ok(runs), |m| Some(sweep::triggers_per_follower(m))).unwrap_or(f64::INFINITY)
+    };
+    rows.sort_by(|a, b| trig(&a.1).total_cmp(&trig(&b.1)));
+    let meets = |runs: &[SweepRun]| {
+        let ms = ok(runs);
+        ms.len() == runs.len() && mean_of(&ms, worst_rmse).is_some_and(|w| w <= RMSE_BOUND_M)
+    };
+    let best = rows.iter().position(|(_, runs)| meets(runs));
+    let _ = writeln!(
+        s,
+        "| α | γ | σ_min | γ/α | runs ok | worst follower RMSE (m) | triggers per follower | reduction (%) | |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for (i, (setting, runs)) in rows.iter().enumerate() {
+        let v = |k: &str| {
+            setting
+                .iter()
+                .find(|(kk, _)| kk == k)
+                .map_or("", |(_, v)| v.as_str())
+                .to_string()
+        };
+        let ratio = v("trigger.gamma").parse::<f64>().unwrap_or(f64::NAN)
+            / v("trigger.alpha").parse::<f64>().unwrap_or(f64::NAN);
+        let ms = ok(runs);
+        let mark = if Some(i) == best {
+            "**least communication at RMSE ≤ 0.15 m**"
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {ratio} | {}/{}{} | {} | {} | {} | {mark} |",
+            v("trigger.alpha"),
+            v("trigger.gamma"),
+            v("trigger.sigma_min"),
+            ms.len(),
+            runs.len(),
+            diverged(runs),
+            pm(&col(&ms, worst_rmse), 4),
+            pm(&col(&ms, |m| Some(sweep::triggers_per_follower(m))), 1),
+            pm(
+                &col(&ms, |m| m.communication.reduction.map(|x| 100.0 * x)),
+                2
+            ),
+        );
+    }
+
+    notes(&mut s, r, best.map(|i| rows[i].0.clone()));
     s
 }
 
-fn find<'a>(results: &'a [(Setting, Outcome)], label: &str) -> Option<&'a Metrics> {
-    results
-        .iter()
-        .find(|(s, _)| s.label == label)
-        .and_then(|(_, o)| o.as_ref().ok())
-}
-
-fn min_healthy_lambda(m: &Metrics) -> Option<(String, f64)> {
-    let faulted: Vec<(u32, Option<String>)> = m
-        .faults
-        .iter()
-        .map(|f| (f.target.unwrap_or(0), f.channel.clone()))
-        .collect();
-    let mut best: Option<(String, f64)> = None;
-    for f in &m.followers {
-        let names = crate::roster::channel_names(f.lambda_hat_final.len());
-        for (i, &l) in f.lambda_hat_final.iter().enumerate() {
-            let ch = names.get(i).copied().unwrap_or("?");
-            if faulted
-                .iter()
-                .any(|(t, c)| *t == f.id && c.as_deref() == Some(ch))
-            {
-                continue;
-            }
-            if best.as_ref().is_none_or(|(_, b)| l < *b) {
-                best = Some((format!("{} {ch}", f.name), l));
-            }
-        }
-    }
-    best
-}
-
-/// What the tables say, in words, with the numbers of this run.
-fn notes(s: &mut String, results: &[(Setting, Outcome)]) {
-    let _ = writeln!(s, "## What the numbers say\n");
-    let paper = find(results, "leader / dynamic / formation");
-    let Some(paper) = paper else { return };
-    let worst_rmse = paper
-        .followers
-        .iter()
-        .filter_map(|f| f.rmse_m)
-        .fold(0.0, f64::max);
+/// What the tables say, in words, with the numbers of this study.
+fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
+    let paper = ok(&r.paper);
+    let _ = writeln!(s, "\n## What the numbers say\n");
+    let worst = mean_of(&paper, worst_rmse).unwrap_or(f64::NAN);
     let tau_peak = paper
-        .followers
         .iter()
-        .flat_map(|f| f.tau_peak.iter().copied())
+        .flat_map(|m| m.followers.iter().flat_map(|f| f.tau_peak.iter().copied()))
         .fold(0.0, f64::max);
     let _ = writeln!(
         s,
-        "- **Tracking error.** Every follower stays far inside the paper's RMSE ≤ 0.15 m (worst here {worst_rmse:.4} m): \
-         the fully actuated models, the nominal feed-forward (SPEC §2) and a leader reference that is extrapolated over the \
-         delay leave millimetres. The paper's 0.09–0.14 m is therefore not reproduced but beaten, and the reason is the \
-         control structure, not tuning: the start-up transient commands up to {tau_peak:.0} N (no thrust limit in the paper \
-         scenario; a real Otter gives ~240 N)."
+        "- **Tracking error (leader mode).** Every follower stays far inside the paper's RMSE ≤ 0.15 m (worst follower \
+         {worst:.4} m on average): the fully actuated models, the nominal feed-forward (SPEC §2) and a leader reference \
+         extrapolated over the delay leave millimetres, so the paper's 0.09–0.14 m is beaten rather than reproduced. The \
+         reason is the control structure, not tuning; the start-up transient commands up to {tau_peak:.0} N (no thrust \
+         limit in the paper scenario; a real Otter gives ~240 N)."
     );
-    if let Some(m) = find(results, "leader / dynamic / formation, feedforward none") {
-        let w = m
-            .followers
-            .iter()
-            .filter_map(|f| f.rmse_m)
-            .fold(0.0, f64::max);
-        let _ = writeln!(
-            s,
-            "- **The network alone** (feed-forward none, the paper's eq. 21) gives a worst RMSE of {w:.4} m and a reduction of {}: \
-             the RBF network learns the hydrodynamics the nominal model would otherwise supply.",
-            m.communication
-                .reduction
-                .map_or_else(|| "–".into(), |r| format!("{:.2} %", 100.0 * r))
-        );
-    }
-    let trig: Vec<u64> = paper.followers.iter().map(|f| f.triggers).collect();
+    let probes = probe_settings();
+    let ff_runs = of(&r.probes, &probes[0]);
+    let nocur_runs = of(&r.probes, &probes[1]);
+    let ff = ok(&ff_runs);
+    let nocur = ok(&nocur_runs);
     let _ = writeln!(
         s,
-        "- **Triggers.** {}–{} per follower instead of the paper's 28–34 (reduction {} against the paper's 99.6 %). \
+        "- **The network alone** (feed-forward none, the paper's eq. 21): worst follower RMSE {} m, reduction {} %: the \
+         RBF network learns the hydrodynamics the nominal model would otherwise supply.",
+        pm(&col(&ff, worst_rmse), 4),
+        pm(
+            &col(&ff, |m| m.communication.reduction.map(|x| 100.0 * x)),
+            2
+        )
+    );
+    let _ = writeln!(
+        s,
+        "- **Triggers.** {} per follower instead of the paper's 28–34, a reduction of {} % against the paper's 99.6 %. \
          After the first seconds the formation hold re-triggers because the second-order extrapolation of the leader \
          estimate a sample carries drifts from the sine with its third derivative (A ω³ = 0.02 m/s³): ‖ξ‖² reaches \
          σ ≈ γ/α = 10 after about 10 s. The zero-order hold (the paper's own) re-triggers about once a second at 3 m/s, \
-         the predictive hold every few seconds on the sine's curvature. Moving samples with the receiver's fresher \
-         leader estimate would trigger far less here but starves sparse graphs of leader information \
-         (docs/decisions.md), so Shoal keeps SPEC's hold and reports the shortfall.",
-        trig.iter().min().copied().unwrap_or(0),
-        trig.iter().max().copied().unwrap_or(0),
-        paper
-            .communication
-            .reduction
-            .map_or_else(|| "–".into(), |r| format!("{:.2} %", 100.0 * r))
+         the predictive hold every few seconds on the sine's curvature (table above). Moving samples with the \
+         receiver's fresher leader estimate would trigger far less here but starves sparse graphs of leader \
+         information (docs/decisions.md), so Shoal keeps SPEC's hold and reports the shortfall.",
+        pm(&col(&paper, |m| Some(sweep::triggers_per_follower(m))), 1),
+        pm(
+            &col(&paper, |m| m.communication.reduction.map(|x| 100.0 * x)),
+            2
+        )
     );
-    let usv2 = fault(paper, 2).and_then(|f| f.lambda_hat_after);
-    let nocur = find(results, "leader / dynamic / formation, no current");
+    let healthy_min = |ms: &[&Metrics]| -> Vec<f64> {
+        ms.iter()
+            .filter_map(|m| {
+                m.followers
+                    .iter()
+                    .flat_map(|f| {
+                        let names = crate::roster::channel_names(f.lambda_hat_final.len());
+                        f.lambda_hat_final
+                            .iter()
+                            .enumerate()
+                            .filter_map(move |(i, l)| {
+                                let faulted = m.faults.iter().any(|x| {
+                                    x.target == Some(f.id)
+                                        && x.channel.as_deref() == names.get(i).copied()
+                                });
+                                (!faulted).then_some(*l)
+                            })
+                    })
+                    .reduce(f64::min)
+            })
+            .collect()
+    };
     let _ = writeln!(
         s,
-        "- **λ̂ after the USV 2 fault** reaches {} (true 0.75, the paper's Fig. 9 shows 0.75). With the thrust nearly \
+        "- **λ̂ after the USV 2 fault** reaches {} (true 0.75; the paper's Fig. 9 shows 0.75). With the thrust nearly \
          constant, a loss of effectiveness and a constant force deficit are the same signal, and the network (which \
          learns constant deficits through its constant neuron) takes part of it. Without the current the estimate gets \
-         to {}, and the healthy channels stay at {}; with the current the lowest healthy channel sits at {}: the current \
-         changes the hull's Munk moment in step with the turns, which the gradient reads as a weak actuator.",
-        f(usv2, 3),
-        f(
-            nocur
-                .and_then(|m| fault(m, 2))
-                .and_then(|x| x.lambda_hat_after),
+         to {} and the lowest healthy channel stays at {}; with the current the lowest healthy channel sits at {}: the \
+         current changes the hull's Munk moment in step with the turns, which the gradient reads as a weak actuator.",
+        pm(
+            &col(&paper, |m| fault_of(m, 2).and_then(|f| f.lambda_hat_after)),
             3
         ),
-        nocur
-            .and_then(min_healthy_lambda)
-            .map_or_else(|| "–".into(), |(c, l)| format!("≥ {l:.3} ({c})")),
-        min_healthy_lambda(paper).map_or_else(|| "–".into(), |(c, l)| format!("{l:.3} ({c})")),
+        pm(
+            &col(&nocur, |m| fault_of(m, 2).and_then(|f| f.lambda_hat_after)),
+            3
+        ),
+        pm(&healthy_min(&nocur), 3),
+        pm(&healthy_min(&paper), 3),
     );
     let _ = writeln!(
         s,
         "- **The AUV 4 yaw bias** is picked up by the network: b̂ shifts by {} N·m of the true 5 N·m, and the fault \
          peaks ({} m and {} m) are an order of magnitude below the paper's 0.19/0.18 m.",
-        f(fault(paper, 4).and_then(|x| x.bhat_shift), 2),
-        f(fault(paper, 2).and_then(|x| x.peak_error_m), 4),
-        f(fault(paper, 4).and_then(|x| x.peak_error_m), 4)
+        pm(
+            &col(&paper, |m| fault_of(m, 4).and_then(|f| f.bhat_shift)),
+            2
+        ),
+        pm(
+            &col(&paper, |m| fault_of(m, 2).and_then(|f| f.peak_error_m)),
+            4
+        ),
+        pm(
+            &col(&paper, |m| fault_of(m, 4).and_then(|f| f.peak_error_m)),
+            4
+        )
     );
     let _ = writeln!(
         s,
-        "- **The adaptive law as SPEC §2 states it is not enough.** With the Λ̂ gradient gated only by ‖s‖ < 0.5, the sliding \
-         phase of the start-up transient (s small, e_v ≈ −K e_η and τ in the tens of kN) drops λ̂ to its floor in one tick \
-         and the run diverges: 6 of 20 seeds of this scenario and 4 of 40 seeds of a single USV with perfect links \
-         (measured). Shoal also requires ‖e_v‖ and K‖e_η‖ inside the dead-zone; then 20/20 and 40/40 run (docs/decisions.md)."
+        "- **The adaptive law as SPEC §2 states it is not enough.** With the Λ̂ gradient gated only by ‖s‖ < 0.5, the \
+         sliding phase of the start-up transient (s small, e_v ≈ −K e_η and τ in the tens of kN) drops λ̂ to its floor in \
+         one tick and the run diverges: 6 of 20 seeds of this scenario and 4 of 40 seeds of a single USV with perfect \
+         links (measured once). Shoal also requires ‖e_v‖ and K‖e_η‖ inside the dead-zone (docs/decisions.md); every \
+         paper-scenario run above finished{}.",
+        diverged(&r.paper)
     );
-    let cf = find(results, "consensus / dynamic / formation");
-    let cz = find(results, "consensus / dynamic / zoh")
-        .and_then(|m| m.followers.iter().filter_map(|f| f.rmse_m).reduce(f64::max));
-    let cp = find(results, "consensus / periodic / zoh")
-        .and_then(|m| m.followers.iter().filter_map(|f| f.rmse_m).reduce(f64::max));
-    let pred = results
-        .iter()
-        .find(|(st, _)| st.label == "consensus / dynamic / predictive")
-        .map(|(_, o)| o);
+    let cons = |kind: &str, hold: &str| {
+        let st = set(&[
+            ("control.reference", "consensus"),
+            ("trigger.kind", kind),
+            ("trigger.hold", hold),
+        ]);
+        of(&r.triggers, &st)
+    };
+    let cf = cons("dynamic", "formation");
+    let cfm = ok(&cf);
+    let czm = cons("dynamic", "zoh");
+    let cpm = cons("periodic", "zoh");
+    let pred = cons("dynamic", "predictive");
     let _ = writeln!(
         s,
         "- **Consensus mode** is where samples enter the control law. With the formation hold each neighbour is seen \
-         within what its trigger allows (‖ξ‖² < σ), and that error now moves the receiver: RMSE {}–{} m with the dynamic \
-         trigger ({}), the paper's order of magnitude, fault peaks of {} / {} m, and λ̂ of USV 2 reaches {} (true 0.75), probably because the larger, varying errors give the gradient \
-         the excitation it lacks in leader mode. With the zero-order hold each neighbour is seen where it was a delay ago, so the whole formation settles behind the \
-         leader by about (number of neighbours) × speed × delay: RMSE {} m with the dynamic trigger and still {} m with \
-         10 Hz periodic sampling – sampling faster does not remove a delay. The predictive hold feeds each neighbour's \
-         velocity back 0.1–1.2 s late into a loop with K_s = 10 s⁻¹ and oscillates: {}.",
-        f(
-            cf.and_then(|m| m.followers.iter().filter_map(|x| x.rmse_m).reduce(f64::min)),
+         within what its trigger allows (‖ξ‖² < σ), and that error now moves the receiver: worst follower RMSE {} m with \
+         the paper's DETM, the paper's order of magnitude, fault peaks of {} / {} m, and λ̂ of USV 2 reaches {} (true \
+         0.75), probably because the larger, varying errors give the gradient the excitation it lacks in leader mode. With \
+         the zero-order hold each neighbour is seen where it was a delay ago, so the whole formation settles behind the \
+         leader by about (number of neighbours) × speed × delay: worst RMSE {} m with the dynamic trigger and still {} m \
+         with 10 Hz periodic sampling – sampling faster does not remove a delay. The predictive hold feeds each \
+         neighbour's velocity back 0.1–1.2 s late into a loop with K_s = 10 s⁻¹: {} of {} runs finished{}.",
+        pm(&col(&cfm, worst_rmse), 3),
+        pm(
+            &col(&cfm, |m| fault_of(m, 2).and_then(|f| f.peak_error_m)),
             2
         ),
-        f(
-            cf.and_then(|m| m.followers.iter().filter_map(|x| x.rmse_m).reduce(f64::max)),
+        pm(
+            &col(&cfm, |m| fault_of(m, 4).and_then(|f| f.peak_error_m)),
             2
         ),
-        cf.and_then(|m| m.communication.reduction)
-            .map_or_else(|| "–".into(), |r| format!("{:.2} %", 100.0 * r)),
-        f(cf.and_then(|m| fault(m, 2)).and_then(|x| x.peak_error_m), 2),
-        f(cf.and_then(|m| fault(m, 4)).and_then(|x| x.peak_error_m), 2),
-        f(
-            cf.and_then(|m| fault(m, 2))
-                .and_then(|x| x.lambda_hat_after),
+        pm(
+            &col(&cfm, |m| fault_of(m, 2).and_then(|f| f.lambda_hat_after)),
             3
         ),
-        f(cz, 1),
-        f(cp, 1),
-        match pred {
-            Some(Err(e)) => format!("here it diverged ({e})"),
-            Some(Ok(m)) => format!(
-                "here it finished with a worst RMSE of {} m",
-                f(
-                    m.followers.iter().filter_map(|x| x.rmse_m).reduce(f64::max),
-                    3
-                )
-            ),
-            None => "not run".into(),
-        }
+        pm(&col(&ok(&czm), worst_rmse), 1),
+        pm(&col(&ok(&cpm), worst_rmse), 1),
+        ok(&pred).len(),
+        pred.len(),
+        diverged(&pred)
     );
+    match best {
+        Some(st) => {
+            let runs = of(&r.detm, &st);
+            let ms = ok(&runs);
+            let _ = writeln!(
+                s,
+                "- **The DETM sweep** finds the least communication at RMSE ≤ {RMSE_BOUND_M} m in consensus mode at {}: \
+                 worst follower RMSE {} m with {} triggers per follower ({} %). With the paper's own parameters consensus \
+                 mode gives {} m: a smaller γ/α (a tighter threshold in steady state) buys accuracy with samples.",
+                st.iter()
+                    .filter(|(k, _)| k != "control.reference")
+                    .map(|(k, v)| format!("{} = {v}", k.trim_start_matches("trigger.")))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                pm(&col(&ms, worst_rmse), 4),
+                pm(&col(&ms, |m| Some(sweep::triggers_per_follower(m))), 1),
+                pm(
+                    &col(&ms, |m| m.communication.reduction.map(|x| 100.0 * x)),
+                    2
+                ),
+                pm(&col(&cfm, worst_rmse), 4),
+            );
+        }
+        None => {
+            let _ = writeln!(
+                s,
+                "- **The DETM sweep** found no setting with a mean worst-follower RMSE ≤ {RMSE_BOUND_M} m in consensus mode."
+            );
+        }
+    }
     let _ = writeln!(
         s,
-        "- **One seed.** These are single runs of one seed. The paper does not state its \
-         initial states; SPEC §3 starts each follower within 10 m of its slot (from the paper's 70–150 m the loop as \
-         written diverges within 0.05 s without a thrust limit)."
+        "- **Initial states.** The paper does not state them; SPEC §3 starts each follower within 10 m of its slot (from \
+         the paper's 70–150 m the loop as written diverges within 0.05 s without a thrust limit)."
     );
 }
 
-/// Where the run folders of a reproduction go.
-pub fn runs_dir(seed: u64) -> PathBuf {
-    PathBuf::from("runs").join(format!("reproduction-seed{seed}"))
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_study_renders_every_section_from_a_tiny_run() {
+        // One seed, 20 s: the point is the document's shape, not its numbers.
+        let mut base = Scenario::paper().expect("paper");
+        base.clip_duration(20.0).expect("clip");
+        let stop = Stop::inert();
+        let section = |settings: &[Setting]| {
+            sweep::run(
+                sweep::plan(&base, &[1], settings).expect("plan"),
+                &stop,
+                &|_, _| {},
+            )
+        };
+        let r = StudyResults {
+            seeds: vec![1],
+            paper: section(&[Vec::new()]),
+            triggers: section(&trigger_settings()),
+            detm: section(&sweep::settings(&detm_axes())),
+            probes: section(&probe_settings()),
+        };
+        let doc = render(&r, "test");
+        for heading in [
+            "## The paper scenario",
+            "## Communication against error",
+            "## The DETM parameters",
+            "## What the numbers say",
+        ] {
+            assert!(doc.contains(heading), "{heading} missing");
+        }
+        assert_eq!(doc.matches("| consensus / ").count(), 7);
+        assert_eq!(
+            doc.lines()
+                .filter(|l| l.starts_with("| 0.") || l.starts_with("| 1."))
+                .count(),
+            27,
+            "27 DETM rows"
+        );
+    }
 }

@@ -48,6 +48,8 @@ pub struct RunRequest {
     pub force: bool,
     pub quiet: bool,
     pub notes: Vec<String>,
+    /// Write the figures and report.html at the end.
+    pub report: bool,
 }
 
 /// How a run ended, mapped to the exit code by `main`.
@@ -99,6 +101,14 @@ impl Stop {
         Ok(stop)
     }
 
+    /// A stop that no signal sets (tests, library use).
+    pub fn inert() -> Self {
+        Stop {
+            flag: Arc::new(AtomicBool::new(false)),
+            signal: Arc::new(AtomicI32::new(0)),
+        }
+    }
+
     pub fn requested(&self) -> bool {
         self.flag.load(Ordering::SeqCst)
     }
@@ -148,16 +158,7 @@ pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyho
     fs::write(dir.join("scenario.resolved.toml"), sc.to_resolved_toml())
         .with_context(|| format!("{}: writing scenario.resolved.toml", dir.display()))?;
     let plan = RunPlan::from_scenario(sc);
-    let setup = RecorderSetup {
-        dt: plan.dt,
-        ticks: plan.ticks,
-        record_every: plan.record_every,
-        window_s: plan.window_s,
-        roster: plan.roster.clone(),
-        schedule: plan.schedule.clone(),
-        leader: LeaderReference::new(plan.leader_path.clone()),
-        leader_period_s: plan.leader_period_s,
-    };
+    let setup = recorder_setup(&plan);
     let recorder = Recorder::create(dir, setup)
         .with_context(|| format!("{}: creating the recording", dir.display()))?;
     let mut recorder = RecorderThread::spawn(recorder).context("starting the recorder")?;
@@ -215,15 +216,46 @@ pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyho
     let recorder = recorder
         .finish(&final_states)
         .with_context(|| format!("{}: writing the recording", dir.display()))?;
+    let metrics = assemble_metrics(&recorder, &plan, sc, run_id, req.engine, stats, startup_s);
+    let json = serde_json::to_string_pretty(&metrics).context("encoding metrics.json")?;
+    fs::write(dir.join("metrics.json"), json + "\n")
+        .with_context(|| format!("{}: writing metrics.json", dir.display()))?;
+    Ok(RunEnd::Done(Box::new(metrics)))
+}
+
+/// What the recorder of a run needs to know before tick 0.
+pub fn recorder_setup(plan: &RunPlan) -> RecorderSetup {
+    RecorderSetup {
+        dt: plan.dt,
+        ticks: plan.ticks,
+        record_every: plan.record_every,
+        window_s: plan.window_s,
+        roster: plan.roster.clone(),
+        schedule: plan.schedule.clone(),
+        leader: LeaderReference::new(plan.leader_path.clone()),
+        leader_period_s: plan.leader_period_s,
+    }
+}
+
+/// `metrics.json` of a finished run.
+pub fn assemble_metrics(
+    recorder: &Recorder,
+    plan: &RunPlan,
+    sc: &Scenario,
+    run_id: &str,
+    engine: EngineKind,
+    stats: crate::inline::LoopStats,
+    startup_s: f64,
+) -> Metrics {
     let (followers, faults, communication, trace_digest) = recorder.summarize(plan.duration_s);
-    let metrics = Metrics {
+    Metrics {
         schema: 1,
         run_id: run_id.to_string(),
         shoal_version: env!("CARGO_PKG_VERSION").to_string(),
         git: env!("SHOAL_GIT").to_string(),
         hardware: hardware(),
         scenario: sc.name.clone(),
-        engine: req.engine.name().to_string(),
+        engine: engine.name().to_string(),
         seed: sc.seed,
         dt_s: plan.dt,
         duration_s: plan.duration_s,
@@ -235,11 +267,33 @@ pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyho
         faults,
         communication,
         trace_digest,
+    }
+}
+
+/// Run a scenario on the inline engine keeping only its metrics (no files): sweeps.
+pub fn metrics_only(sc: &Scenario, stop: &Stop) -> Result<Metrics, String> {
+    let started = Instant::now();
+    let plan = RunPlan::from_scenario(sc);
+    let mut recorder = RecorderThread::spawn(Recorder::metrics_only(recorder_setup(&plan)))
+        .map_err(|e| e.to_string())?;
+    let (stats, states) = match inline::run(&plan, &mut recorder, |_| !stop.requested()) {
+        Ok(x) => x,
+        Err(e) => {
+            let _ = recorder.finish(&[]);
+            return Err(e.to_string());
+        }
     };
-    let json = serde_json::to_string_pretty(&metrics).context("encoding metrics.json")?;
-    fs::write(dir.join("metrics.json"), json + "\n")
-        .with_context(|| format!("{}: writing metrics.json", dir.display()))?;
-    Ok(RunEnd::Done(Box::new(metrics)))
+    let recorder = recorder.finish(&states).map_err(|e| e.to_string())?;
+    let startup_s = (started.elapsed().as_secs_f64() - stats.wall_s).max(0.0);
+    Ok(assemble_metrics(
+        &recorder,
+        &plan,
+        sc,
+        "sweep",
+        EngineKind::Inline,
+        stats,
+        startup_s,
+    ))
 }
 
 fn progress_bar(ticks: u64, dt: f64) -> ProgressBar {
@@ -257,4 +311,12 @@ fn progress_bar(ticks: u64, dt: f64) -> ProgressBar {
 pub fn print_summary(m: &Metrics, dir: &Path) {
     println!("{}", summary::render(m));
     println!("run folder: {}", dir.display());
+}
+
+/// The figures and report.html of a finished run (a failure here does not fail the run).
+pub fn write_report(dir: &Path) {
+    match crate::report::write_report(dir) {
+        Ok(s) => println!("report: {}", s.html.display()),
+        Err(e) => eprintln!("warning: the report was not written: {e}"),
+    }
 }

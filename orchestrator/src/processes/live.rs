@@ -279,7 +279,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("tmp");
         let mut live = LiveControl::new(Scenario::paper().expect("paper"), dir.path());
         let text =
-            fault_text(r#"kind="bias" target="AUV 4" channel="yaw" value=5.0"#).expect("text");
+            fault_text(r#"kind="bias" target="AUV 3" channel="yaw" value=5.0"#).expect("text");
         let added = live.accept(&text, 1234, 0.01).expect("valid");
         assert_eq!(added.len(), 1);
         assert_eq!(added[0].start_tick, 1234);

@@ -6,6 +6,7 @@ use plotters::coord::Shift;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// What drawing returns; plotters' errors are boxed (their type depends on the backend).
 pub type DrawResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
@@ -182,22 +183,17 @@ pub fn log_span(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo, hi)
 }
 
-/// The `q`-quantile (0..1) of the finite values.
-pub fn quantile(values: &mut Vec<f64>, q: f64) -> Option<f64> {
-    values.retain(|v| v.is_finite());
-    if values.is_empty() {
-        return None;
-    }
-    values.sort_by(f64::total_cmp);
-    let i = ((values.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
-    values.get(i).copied()
-}
-
 /// Split a polyline into the pieces inside [y0, y1] (x is always inside: series are cut to the
 /// time axis beforehand), interpolating the crossings. plotters does not clip to the plot area,
 /// so a line leaving a zoomed axis would otherwise be drawn over the labels.
 pub fn clip_y(points: &[(f64, f64)], y0: f64, y1: f64, log: bool) -> Vec<Vec<(f64, f64)>> {
-    let tf = |y: f64| if log { y.max(f64::MIN_POSITIVE).log10() } else { y };
+    let tf = |y: f64| {
+        if log {
+            y.max(f64::MIN_POSITIVE).log10()
+        } else {
+            y
+        }
+    };
     let inv = |y: f64| if log { 10f64.powf(y) } else { y };
     let (a, b) = (tf(y0), tf(y1));
     let inside = |y: f64| y >= a && y <= b;
@@ -206,8 +202,11 @@ pub fn clip_y(points: &[(f64, f64)], y0: f64, y1: f64, log: bool) -> Vec<Vec<(f6
     let mut prev: Option<(f64, f64)> = None;
     for &(x, y) in points {
         if !x.is_finite() || !y.is_finite() || (log && y <= 0.0) {
-            if cur.len() > 1 {
-                out.push(std::mem::take(&mut cur));
+            match cur.len() {
+                0 => {}
+                // A lone point before a gap still deserves a dot.
+                1 => out.push(vec![cur[0], cur[0]]),
+                _ => out.push(std::mem::take(&mut cur)),
             }
             cur.clear();
             prev = None;
@@ -265,19 +264,36 @@ pub fn in_time(points: &[(f64, f64)], t0: f64, t1: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// A compact tick label: no trailing zeros, scientific outside [1e-3, 1e5).
+/// A compact tick label: no float noise, scientific outside [1e-3, 1e5).
 pub fn tick(v: f64) -> String {
-    if v == 0.0 {
+    let a = v.abs();
+    // Axis arithmetic leaves values like -1e-16 where 0 is meant.
+    if a < 1e-12 {
         return "0".into();
     }
-    let a = v.abs();
     if !(1e-3..1e5).contains(&a) {
-        let s = format!("{v:.0e}");
-        return s.replace("e-0", "e-").replace("e0", "");
+        let s = format!("{v:.2e}");
+        let (mantissa, exp) = s.split_once('e').unwrap_or((s.as_str(), "0"));
+        let mantissa = mantissa.trim_end_matches('0').trim_end_matches('.');
+        return format!("{mantissa}e{exp}");
     }
     let s = format!("{v:.4}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
     if s == "-0" { "0".into() } else { s.into() }
+}
+
+/// A value for prose (notes): integers above 100, three significant digits below.
+pub fn sig(v: f64) -> String {
+    let a = v.abs();
+    if !v.is_finite() {
+        "–".into()
+    } else if a >= 100.0 {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        tick((v * 100.0).round() / 100.0)
+    } else {
+        tick(v)
+    }
 }
 
 /// A vertical marker (fault times) with an optional label at the top.
@@ -297,9 +313,14 @@ pub struct Panel<'a> {
     pub log_y: bool,
     pub lines: &'a [Line],
     pub vlines: &'a [VLine],
+    /// In-panel legend of the labelled lines (figure-wide vehicle legends are a strip instead).
     pub legend: Option<SeriesLabelPosition>,
     /// Text drawn at the lower left inside the plot (e.g. "transient off scale").
     pub note: Option<String>,
+    /// A light band over this x interval (the metrics window).
+    pub shade: Option<(f64, f64)>,
+    /// Drawing a bitmap: thick lines are stroked as offset hairlines (see [`draw_line`]).
+    pub bitmap: bool,
 }
 
 /// Draw `p` into `area` (linear or log y).
@@ -322,12 +343,38 @@ where
     YR: AsRangedCoord<Value = f64>,
     YR::CoordDescType: ValueFormatter<f64>,
 {
-    let mut chart = ChartBuilder::on(area)
+    // A note gets its own line under the x axis: drawn over the plot it would hide data.
+    let (area, note_strip) = match &p.note {
+        Some(_) => {
+            let h = area.dim_in_pixel().1 as i32;
+            let (a, b) = area.split_vertically(h - 22);
+            (a, Some(b))
+        }
+        None => (area.clone(), None),
+    };
+    if let (Some(strip), Some(note)) = (&note_strip, &p.note) {
+        strip.draw(&Text::new(
+            note.clone(),
+            (96, 2),
+            font(TICK_PX - 1).color(&RGBColor(80, 80, 80)),
+        ))?;
+    }
+    let mut chart = ChartBuilder::on(&area)
         .caption(p.title, font(TITLE_PX - 2))
         .margin(12)
+        .margin_right(20)
         .x_label_area_size(48)
         .y_label_area_size(84)
         .build_cartesian_2d(p.x.0..p.x.1, y)?;
+    if let Some((s0, s1)) = p.shade {
+        let (s0, s1) = (s0.max(p.x.0), s1.min(p.x.1));
+        if s1 > s0 {
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(s0, p.y.0), (s1, p.y.1)],
+                RGBColor(250, 246, 228).filled(),
+            )))?;
+        }
+    }
     chart
         .configure_mesh()
         .x_desc(p.x_label)
@@ -336,13 +383,16 @@ where
         .label_style(font(TICK_PX))
         .x_label_formatter(&|v| tick(*v))
         .y_label_formatter(&|v| tick(*v))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(205, 205, 205))
+        .light_line_style(RGBColor(240, 240, 240))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .max_light_lines(1)
         .x_labels(10)
         .y_labels(8)
         .draw()?;
 
-    for v in p.vlines {
+    // Markers outside the time axis would be drawn beyond the plot (plotters does not clip).
+    let inside = p.vlines.iter().filter(|v| v.x >= p.x.0 && v.x <= p.x.1);
+    for (i, v) in inside.enumerate() {
         let style = GREY.stroke_width(1);
         chart.draw_series(std::iter::once(DashedPathElement::new(
             vec![(v.x, p.y.0), (v.x, p.y.1)],
@@ -351,44 +401,40 @@ where
             style,
         )))?;
         if let Some(label) = &v.label {
+            // Alternate rows, so labels of nearby markers do not run into each other.
+            let down = 0.015 + 0.07 * (i % 2) as f64;
             let top = if p.log_y {
-                p.y.1 / (p.y.1 / p.y.0).powf(0.04)
+                p.y.1 / (p.y.1 / p.y.0).powf(down)
             } else {
-                p.y.1 - 0.04 * (p.y.1 - p.y.0)
+                p.y.1 - down * (p.y.1 - p.y.0)
+            };
+            // Near the right edge the label goes to the left of its line.
+            let right = v.x > p.x.0 + 0.8 * (p.x.1 - p.x.0);
+            let (text, anchor) = if right {
+                (format!("{label} "), Pos::new(HPos::Right, VPos::Top))
+            } else {
+                (format!(" {label}"), Pos::new(HPos::Left, VPos::Top))
             };
             chart.draw_series(std::iter::once(Text::new(
-                format!(" {label}"),
+                text,
                 (v.x, top),
-                font(TICK_PX - 1).color(&GREY),
+                font(TICK_PX - 1).color(&GREY).pos(anchor),
             )))?;
         }
     }
 
     for line in p.lines {
-        draw_line(&mut chart, line, p.y, p.log_y)?;
+        draw_line(&mut chart, line, p.y, p.log_y, p.bitmap)?;
     }
 
-    if let Some(note) = &p.note {
-        let bottom = if p.log_y {
-            p.y.0 * (p.y.1 / p.y.0).powf(0.04)
-        } else {
-            p.y.0 + 0.04 * (p.y.1 - p.y.0)
-        };
-        chart.draw_series(std::iter::once(Text::new(
-            note.clone(),
-            (p.x.0 + 0.01 * (p.x.1 - p.x.0), bottom),
-            font(TICK_PX - 1).color(&GREY),
-        )))?;
-    }
-
-    if let Some(pos) = p.legend
+    if let Some(pos) = p.legend.clone()
         && p.lines.iter().any(|l| l.label.is_some())
     {
         chart
             .configure_series_labels()
             .position(pos)
             .label_font(font(LEGEND_PX))
-            .background_style(WHITE.mix(0.85))
+            .background_style(WHITE.mix(0.9))
             .border_style(RGBColor(160, 160, 160))
             .margin(8)
             .draw()?;
@@ -405,22 +451,41 @@ fn dash_pattern(dash: Dash) -> (i32, i32) {
     }
 }
 
-/// A legend swatch for a line style at (x, y).
+/// A legend swatch for a line style at (x, y) (at least 2 px wide so the colour reads).
 pub fn swatch(
     style: LineStyle,
     x: i32,
     y: i32,
 ) -> DashedPathElement<std::vec::IntoIter<(i32, i32)>, i32> {
     let (size, gap) = dash_pattern(style.dash);
-    DashedPathElement::new(vec![(x, y), (x + 24, y)], size, gap, style.shape())
+    DashedPathElement::new(
+        vec![(x, y), (x + 24, y)],
+        size,
+        gap,
+        style.color.stroke_width(style.width.max(2)),
+    )
 }
 
-/// Draw one line (clipped to the y range), its markers and its legend entry.
+/// Pixel offsets that make a `width`-pixel stroke out of 1-pixel polylines.
+fn hairline_offsets(width: u32) -> &'static [(i32, i32)] {
+    match width {
+        0 | 1 => &[(0, 0)],
+        2 => &[(0, 0), (1, 0), (0, 1)],
+        _ => &[(0, 0), (1, 0), (0, 1), (1, 1), (-1, 0), (0, -1)],
+    }
+}
+
+/// Draw one line (clipped to the y range), its markers, and register its legend entry.
+///
+/// On a bitmap, a solid line wider than a pixel is drawn as 1-pixel polylines side by side:
+/// plotters polygonises thick polylines, and a dense decimated series (sharp reversals,
+/// repeated pixels) makes its joins shoot spikes far outside the plot.
 pub fn draw_line<DB, XR, YR>(
     chart: &mut ChartContext<'_, DB, Cartesian2d<XR, YR>>,
     line: &Line,
     y: (f64, f64),
     log_y: bool,
+    bitmap: bool,
 ) -> DrawResult
 where
     DB: DrawingBackend,
@@ -430,51 +495,111 @@ where
 {
     let pieces = clip_y(&line.points, y.0, y.1, log_y);
     let style = line.style;
-    let mut labelled = false;
-    let label_first = |anno: &mut SeriesAnno<'_, DB>, labelled: &mut bool| {
-        if let (Some(label), false) = (&line.label, *labelled) {
-            anno.label(label.clone())
-                .legend(move |(x, y)| swatch(style, x, y));
-            *labelled = true;
-        }
-    };
-    for piece in &pieces {
-        let anno = match style.dash {
-            Dash::Solid => chart.draw_series(LineSeries::new(piece.clone(), style.shape()))?,
-            dash => {
-                let (size, gap) = dash_pattern(dash);
-                chart.draw_series(DashedLineSeries::new(
-                    piece.clone(),
-                    size,
-                    gap,
-                    style.shape(),
-                ))?
+    if bitmap && style.dash == Dash::Solid && style.width > 1 {
+        let base = chart.plotting_area().get_base_pixel();
+        let pixels = chart.plotting_area().strip_coord_spec();
+        for piece in &pieces {
+            let mut px: Vec<(i32, i32)> = Vec::with_capacity(piece.len());
+            for p in piece {
+                let b = chart.backend_coord(p);
+                let q = (b.0 - base.0, b.1 - base.1);
+                if px.last() != Some(&q) {
+                    px.push(q);
+                }
             }
-        };
-        label_first(anno, &mut labelled);
+            if px.len() == 1 {
+                px.push(px[0]);
+            }
+            for &(dx, dy) in hairline_offsets(style.width) {
+                let shifted: Vec<(i32, i32)> = px.iter().map(|&(x, y)| (x + dx, y + dy)).collect();
+                pixels.draw(&PathElement::new(shifted, style.color.stroke_width(1)))?;
+            }
+        }
+    } else {
+        for piece in &pieces {
+            match style.dash {
+                Dash::Solid => {
+                    chart.draw_series(LineSeries::new(piece.clone(), style.shape()))?;
+                }
+                dash => {
+                    let (size, gap) = dash_pattern(dash);
+                    chart.draw_series(DashedLineSeries::new(
+                        piece.clone(),
+                        size,
+                        gap,
+                        style.shape(),
+                    ))?;
+                }
+            }
+        }
     }
     if line.markers {
-        let inside: Vec<(f64, f64)> = line
-            .points
-            .iter()
-            .copied()
-            .filter(|&(_, v)| v >= y.0 && v <= y.1)
-            .collect();
         let color = style.color;
-        let anno = chart.draw_series(
-            inside
-                .into_iter()
+        chart.draw_series(
+            line.points
+                .iter()
+                .copied()
+                .filter(|&(_, v)| v >= y.0 && v <= y.1)
                 .map(move |p| Circle::new(p, 3, color.filled())),
         )?;
-        label_first(anno, &mut labelled);
     }
-    if !labelled && let Some(label) = &line.label {
-        // Nothing inside the axes: still list the series.
-        let anno = chart.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?;
-        anno.label(label.clone())
+    if let Some(label) = &line.label {
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+            .label(label.clone())
             .legend(move |(x, y)| swatch(style, x, y));
     }
     Ok(())
+}
+
+/// A figure-wide legend: the entries in rows across the top of `area`; returns the area below.
+pub fn legend_strip<DB>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, LineStyle)],
+) -> Result<DrawingArea<DB, Shift>, Box<dyn std::error::Error + Send + Sync>>
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    if entries.is_empty() {
+        return Ok(area.clone());
+    }
+    let style = font(LEGEND_PX + 1);
+    let (w, _) = area.dim_in_pixel();
+    let usable = (w as i32 - 40).max(200);
+    let mut rows: Vec<Vec<(usize, i32)>> = vec![Vec::new()];
+    let mut row_w = 0;
+    for (i, (text, _)) in entries.iter().enumerate() {
+        let tw = area.estimate_text_size(text, &style)?.0 as i32;
+        let ew = 30 + tw + 26;
+        if row_w + ew > usable && !rows.last().is_some_and(Vec::is_empty) {
+            rows.push(Vec::new());
+            row_w = 0;
+        }
+        if let Some(r) = rows.last_mut() {
+            r.push((i, ew));
+        }
+        row_w += ew;
+    }
+    let row_h = 28;
+    let height = rows.len() as i32 * row_h + 10;
+    let (strip, rest) = area.split_vertically(height);
+    for (ri, row) in rows.iter().enumerate() {
+        let total: i32 = row.iter().map(|(_, ew)| ew).sum();
+        let mut x = (w as i32 - total) / 2;
+        let yc = 5 + ri as i32 * row_h + row_h / 2;
+        for &(i, ew) in row {
+            let (text, ls) = &entries[i];
+            strip.draw(&swatch(*ls, x, yc))?;
+            strip.draw(&Text::new(
+                text.clone(),
+                (x + 30, yc - (LEGEND_PX as i32 + 1) / 2 - 1),
+                style.clone(),
+            ))?;
+            x += ew;
+        }
+    }
+    Ok(rest)
 }
 
 #[cfg(test)]
@@ -504,7 +629,12 @@ mod tests {
         let pieces = clip_y(&[(0.0, -10.0), (1.0, 10.0)], -1.0, 1.0, false);
         assert_eq!(pieces, vec![vec![(0.45, -1.0), (0.55, 1.0)]]);
         // Log: non-positive values break the line.
-        let pieces = clip_y(&[(0.0, 1.0), (1.0, 0.0), (2.0, 1.0), (3.0, 1.0)], 0.1, 10.0, true);
+        let pieces = clip_y(
+            &[(0.0, 1.0), (1.0, 0.0), (2.0, 1.0), (3.0, 1.0)],
+            0.1,
+            10.0,
+            true,
+        );
         assert_eq!(pieces.len(), 2);
     }
 
@@ -515,6 +645,8 @@ mod tests {
         assert_eq!(tick(0.25), "0.25");
         assert_eq!(tick(200.0), "200");
         assert_eq!(tick(1e-4), "1e-4");
+        assert_eq!(tick(-2.25e-5), "-2.25e-5");
+        assert_eq!(tick(-1e-16), "0");
         assert_eq!(tick(-0.0), "0");
     }
 }

@@ -257,10 +257,10 @@ pub fn read_trajectory(path: &Path) -> Result<Trajectory, ReportError> {
     if read(&mut reader, &mut line)? == 0 {
         return Err(csv_error(path, 1, "empty file, expected a header"));
     }
-    let header: Vec<&str> = line.trim_end().split(',').collect();
+    let header: Vec<String> = line.trim_end().split(',').map(String::from).collect();
     let id_col = header
         .iter()
-        .position(|h| *h == "id")
+        .position(|h| h == "id")
         .ok_or_else(|| csv_error(path, 1, "no column `id`"))?;
     // slot of each CSV column, if it is parsed.
     let mut slot_of: Vec<Option<usize>> = vec![None; header.len()];

@@ -1,0 +1,415 @@
+//! `report.html`: one self-contained page (styles inline, figures as base64 PNG data URIs) with
+//! Table 2 beside the paper's, the communication block, the faults with their metrics, the
+//! figures and the resolved scenario.
+
+use std::fmt::Write as _;
+
+use base64::Engine as _;
+
+use crate::metrics::{FaultMetrics, Metrics};
+use crate::summary::{PAPER_FAULT_PEAK_M, PAPER_REDUCTION, PAPER_TABLE2, PaperColumn};
+
+use super::data::RunData;
+
+/// A rendered figure for the page.
+pub struct Figure {
+    pub title: String,
+    pub caption: String,
+    pub png: Vec<u8>,
+    pub svg_name: String,
+    pub width: u32,
+}
+
+pub fn escape(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// The paper's Table 2 applies only to the paper scenario with its five followers (SPEC §3).
+pub fn paper_columns(m: &Metrics) -> Option<&'static [PaperColumn; 5]> {
+    let same = m.scenario == "paper"
+        && m.followers.len() == PAPER_TABLE2.len()
+        && m.followers
+            .iter()
+            .zip(PAPER_TABLE2.iter())
+            .all(|(f, p)| f.name == p.name);
+    same.then_some(&PAPER_TABLE2)
+}
+
+fn num(v: Option<f64>, prec: usize) -> String {
+    v.filter(|x| x.is_finite())
+        .map_or_else(|| "–".into(), |x| format!("{x:.prec$}"))
+}
+
+/// Metres with enough digits for Shoal's millimetre errors.
+fn metres(v: Option<f64>) -> String {
+    match v.filter(|x| x.is_finite()) {
+        None => "–".into(),
+        Some(x) if x.abs() >= 0.1 => format!("{x:.3}"),
+        Some(x) => format!("{x:.4}"),
+    }
+}
+
+fn list(v: &[f64], prec: usize) -> String {
+    let parts: Vec<String> = v
+        .iter()
+        .map(|x| {
+            let s = format!("{x:.prec$}");
+            // "-0.00" says nothing "0.00" does not.
+            match s.strip_prefix('-') {
+                Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+                _ => s,
+            }
+        })
+        .collect();
+    format!("[{}]", parts.join(", "))
+}
+
+fn paper_cell(s: &mut String, paper: Option<String>) {
+    if let Some(p) = paper {
+        let _ = write!(s, "<td class=paper>{}</td>", escape(&p));
+    }
+}
+
+fn table2(s: &mut String, m: &Metrics) {
+    let paper = paper_columns(m);
+    let _ = writeln!(
+        s,
+        "<h2 id=table2>Table 2 — followers over [{}, {}] s</h2>",
+        m.window_s[0], m.window_s[1]
+    );
+    if paper.is_some() {
+        s.push_str(
+            "<p>Shoal's figures beside the paper's (grey columns; its AUV 1–3 are AUV 3–5 \
+             here). Errors are the true position error ‖p<sub>i</sub> − p<sub>0</sub> − \
+             h<sub>i</sub>‖.</p>\n",
+        );
+    } else {
+        s.push_str(
+            "<p>Errors are the true position error ‖p<sub>i</sub> − p<sub>0</sub> − \
+             h<sub>i</sub>‖. The paper's Table 2 is shown only for the paper scenario.</p>\n",
+        );
+    }
+    let pc = |name: &str| paper.and_then(|p| p.iter().find(|c| c.name == name));
+    let head = |label: &str, unit: &str| {
+        if paper.is_some() {
+            format!("<th>{label}{unit}</th><th class=paper>paper</th>")
+        } else {
+            format!("<th>{label}{unit}</th>")
+        }
+    };
+    let _ = writeln!(
+        s,
+        "<table><thead><tr><th>id</th><th>follower</th><th>kind</th>{}{}<th>max error (m)</th>{}{}\
+         <th>min interval (s)</th><th>samples lost</th><th>crashed at (s)</th></tr></thead><tbody>",
+        head("RMSE", " (m)"),
+        head("MAE", " (m)"),
+        head("triggers", ""),
+        head("mean interval", " (s)"),
+    );
+    for f in &m.followers {
+        let p = pc(&f.name);
+        let _ = write!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
+            f.id,
+            escape(&f.name),
+            escape(&f.kind),
+            metres(f.rmse_m)
+        );
+        if paper.is_some() {
+            paper_cell(
+                s,
+                Some(p.map_or("–".into(), |c| format!("{:.2}", c.rmse_m))),
+            );
+        }
+        let _ = write!(s, "<td>{}</td>", metres(f.mae_m));
+        if paper.is_some() {
+            paper_cell(s, Some(p.map_or("–".into(), |c| format!("{:.2}", c.mae_m))));
+        }
+        let _ = write!(
+            s,
+            "<td>{}</td><td>{}</td>",
+            metres(f.max_error_m),
+            f.triggers
+        );
+        if paper.is_some() {
+            paper_cell(s, Some(p.map_or("–".into(), |c| c.triggers.to_string())));
+        }
+        let _ = write!(s, "<td>{}</td>", num(f.mean_trigger_interval_s, 1));
+        if paper.is_some() {
+            paper_cell(
+                s,
+                Some(p.map_or("–".into(), |c| format!("{:.1}", c.mean_interval_s))),
+            );
+        }
+        let _ = writeln!(
+            s,
+            "<td>{}</td><td>{}</td><td>{}</td></tr>",
+            num(f.min_trigger_interval_s, 2),
+            f.samples_lost,
+            num(f.crashed_at_s, 2),
+        );
+    }
+    s.push_str("</tbody></table>\n");
+    // The per-channel vectors apart, so Table 2 itself stays one screen wide.
+    s.push_str(
+        "<h3>Final estimates and peak commands</h3>\n<table><thead><tr><th>id</th>\
+         <th>follower</th><th>kind</th><th>λ̂ final</th><th>b̂ final</th><th>|τ| peak</th>\
+         </tr></thead><tbody>\n",
+    );
+    for f in &m.followers {
+        let _ = writeln!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td class=vec>{}</td><td class=vec>{}</td>\
+             <td class=vec>{}</td></tr>",
+            f.id,
+            escape(&f.name),
+            escape(&f.kind),
+            list(&f.lambda_hat_final, 3),
+            list(&f.bhat_final, 2),
+            list(&f.tau_peak, 0),
+        );
+    }
+    s.push_str("</tbody></table>\n");
+    s.push_str(
+        "<p class=note>mean interval = duration / triggers (the paper's definition); triggers \
+         count the sample at t = 0. λ̂, b̂ and |τ| peak are per native channel (USV: surge, \
+         sway, yaw; AUV: surge, sway, heave, roll, pitch, yaw).</p>\n",
+    );
+}
+
+fn communication(s: &mut String, m: &Metrics) {
+    let c = &m.communication;
+    let paper = paper_columns(m).is_some();
+    s.push_str("<h2 id=comm>Communication</h2>\n<table class=kv><tbody>\n");
+    let row = |s: &mut String, k: &str, v: String| {
+        let _ = writeln!(s, "<tr><th>{k}</th><td>{}</td></tr>", escape(&v));
+    };
+    row(
+        s,
+        "follower samples (triggers)",
+        c.follower_triggers.to_string(),
+    );
+    row(
+        s,
+        "periodic baseline (10 Hz per follower)",
+        c.periodic_baseline.to_string(),
+    );
+    let reduction = c.reduction.map_or_else(
+        || "–".to_string(),
+        |r| {
+            if paper {
+                format!(
+                    "{:.2} % (paper ≈ {:.1} %)",
+                    100.0 * r,
+                    100.0 * PAPER_REDUCTION
+                )
+            } else {
+                format!("{:.2} %", 100.0 * r)
+            }
+        },
+    );
+    row(s, "communication reduction", reduction);
+    row(s, "leader samples sent", c.leader_samples_sent.to_string());
+    row(s, "sample copies delivered", c.deliveries.to_string());
+    row(s, "sample copies lost", c.lost.to_string());
+    row(s, "topology switches", c.topology_switches.to_string());
+    row(
+        s,
+        "topology redraws (Assumption 1)",
+        c.topology_redraws.to_string(),
+    );
+    row(
+        s,
+        "Assumption 1 violations",
+        c.assumption1_violations.to_string(),
+    );
+    s.push_str("</tbody></table>\n");
+}
+
+fn faults(s: &mut String, m: &Metrics, run: &RunData) {
+    let paper = paper_columns(m).is_some();
+    s.push_str("<h2 id=faults>Faults</h2>\n");
+    let late = run.scenario.faults.len().saturating_sub(m.faults.len());
+    if m.faults.is_empty() {
+        s.push_str("<p>No fault fired in this run.");
+        if late > 0 {
+            let _ = write!(
+                s,
+                " The scenario lists {late} fault(s) after the end of the run, which never fire."
+            );
+        }
+        s.push_str("</p>\n");
+        return;
+    }
+    let name = |id: u32| {
+        run.scenario
+            .vehicles
+            .iter()
+            .find(|v| v.id == id)
+            .map_or_else(|| format!("node {id}"), |v| v.name.clone())
+    };
+    let _ = writeln!(
+        s,
+        "<table><thead><tr><th>at (s)</th><th>until (s)</th><th>target</th><th>kind</th>\
+         <th>channel</th><th>value</th><th>peak error in [at, at+50 s] (m){}</th>\
+         <th>recovery (s)</th><th>b̂ shift</th><th>λ̂ at the end of the fault</th></tr></thead><tbody>",
+        if paper { " (paper ≤ 0.19)" } else { "" }
+    );
+    for f in &m.faults {
+        let FaultMetrics {
+            at_s,
+            until_s,
+            target,
+            link,
+            kind,
+            channel,
+            value,
+            peak_error_m,
+            bhat_shift,
+            lambda_hat_after,
+            recovery_s,
+        } = f;
+        let who = match (target, link) {
+            (Some(id), _) => name(*id),
+            (None, Some(l)) => l.clone(),
+            (None, None) => "–".into(),
+        };
+        let _ = writeln!(
+            s,
+            "<tr><td>{at_s}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>\
+             <td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            num(*until_s, 2),
+            escape(&who),
+            escape(kind),
+            escape(channel.as_deref().unwrap_or("–")),
+            value.map_or_else(|| "–".into(), |v| format!("{v}")),
+            metres(*peak_error_m),
+            num(*recovery_s, 2),
+            num(*bhat_shift, 3),
+            num(*lambda_hat_after, 3),
+        );
+    }
+    s.push_str("</tbody></table>\n");
+    if paper {
+        let _ = writeln!(
+            s,
+            "<p class=note>The paper reports fault peaks ≤ {PAPER_FAULT_PEAK_M} m and λ̂ of \
+             USV 2 surge → 0.75 (its Figure 9).</p>"
+        );
+    }
+    if late > 0 {
+        let _ = writeln!(
+            s,
+            "<p class=note>{late} more fault(s) of the scenario fall after the end of the run \
+             and never fire.</p>"
+        );
+    }
+}
+
+const STYLE: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:0 auto;max-width:1500px;padding:0 24px 48px;color:#1b1b1b;line-height:1.45}
+h1{margin:24px 0 4px}h2{margin-top:36px;border-bottom:1px solid #ddd;padding-bottom:4px}
+.meta{color:#555;margin:0 0 12px}nav a{margin-right:14px}
+table{border-collapse:collapse;font-size:14px;margin:8px 0}th,td{border:1px solid #d5d5d5;padding:4px 8px;text-align:right;vertical-align:top}
+thead th{background:#f2f2f2}td:nth-child(2),td:nth-child(3){text-align:left}
+.kv th{text-align:left;background:#f7f7f7;font-weight:600}.kv td{text-align:left}
+.paper{background:#eeeeee;color:#444}td.vec{white-space:nowrap;font-size:12px;font-family:ui-monospace,monospace}.note{color:#555;font-size:14px}
+figure{margin:24px 0}figure img{max-width:100%;height:auto;border:1px solid #e3e3e3}figcaption{font-size:14px;color:#333;max-width:1100px}
+pre{background:#f7f7f7;border:1px solid #e3e3e3;padding:12px;white-space:pre-wrap;font-size:13px}";
+
+/// The whole page.
+pub fn page(run: &RunData, figures: &[Figure]) -> String {
+    let m = &run.metrics;
+    let mut s = String::with_capacity(1 << 20);
+    let title = format!("Shoal report — {} (run {})", m.scenario, m.run_id);
+    let _ = writeln!(
+        s,
+        "<!doctype html>\n<html lang=en><head><meta charset=utf-8>\
+         <meta name=viewport content=\"width=device-width, initial-scale=1\">\
+         <title>{}</title><style>{STYLE}</style></head><body>",
+        escape(&title)
+    );
+    let _ = writeln!(s, "<h1>{}</h1>", escape(&title));
+    let rate = if m.wall_s > 0.0 {
+        format!(" ({:.0} ticks/s)", m.ticks as f64 / m.wall_s)
+    } else {
+        String::new()
+    };
+    let _ = writeln!(
+        s,
+        "<p class=meta>scenario <b>{}</b> · seed {} · {} engine · dt {} s · {} s = {} ticks in \
+         {:.2} s{rate} · shoal {} ({}) · {}, {} cores</p>",
+        escape(&m.scenario),
+        m.seed,
+        escape(&m.engine),
+        m.dt_s,
+        m.duration_s,
+        m.ticks,
+        m.wall_s,
+        escape(&m.shoal_version),
+        escape(&m.git),
+        escape(&m.hardware.cpu),
+        m.hardware.cores
+    );
+    s.push_str(
+        "<nav><a href=#table2>Table 2</a><a href=#comm>Communication</a><a href=#faults>Faults</a>\
+         <a href=#figures>Figures</a><a href=#scenario>Scenario</a><a href=#run>Run</a></nav>\n",
+    );
+    table2(&mut s, m);
+    communication(&mut s, m);
+    faults(&mut s, m, run);
+
+    s.push_str("<h2 id=figures>Figures</h2>\n");
+    let b64 = base64::engine::general_purpose::STANDARD;
+    for f in figures {
+        let _ = writeln!(
+            s,
+            "<figure><img width={} alt=\"{}\" src=\"data:image/png;base64,{}\">\
+             <figcaption><b>{}</b> {} <span class=note>(vector: figures/{})</span></figcaption></figure>",
+            f.width,
+            escape(&f.title),
+            b64.encode(&f.png),
+            escape(&f.title),
+            escape(&f.caption),
+            escape(&f.svg_name),
+        );
+    }
+
+    s.push_str("<h2 id=scenario>Scenario (resolved)</h2>\n");
+    let _ = writeln!(s, "<pre>{}</pre>", escape(&run.scenario_summary));
+
+    s.push_str("<h2 id=run>Run</h2>\n<table class=kv><tbody>\n");
+    let rows: [(&str, String); 8] = [
+        ("run id", m.run_id.clone()),
+        ("run folder", run.dir.display().to_string()),
+        ("engine", m.engine.clone()),
+        ("wall time of the tick loop (s)", format!("{:.3}", m.wall_s)),
+        ("start-up (s)", format!("{:.3}", m.startup_s)),
+        ("trajectory rows", run.trajectory.rows.to_string()),
+        (
+            "events",
+            run.events
+                .kinds
+                .iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+        ),
+        ("trace digest", m.trace_digest.clone()),
+    ];
+    for (k, v) in rows {
+        let _ = writeln!(s, "<tr><th>{k}</th><td>{}</td></tr>", escape(&v));
+    }
+    s.push_str("</tbody></table>\n</body></html>\n");
+    s
+}
