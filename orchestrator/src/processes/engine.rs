@@ -184,14 +184,18 @@ impl Supervisor<'_> {
         }
     }
 
-    /// The first child that died unexpectedly, as the one-line error.
-    fn casualty(&mut self, t: f64) -> Option<String> {
+    /// The first child that died unexpectedly, as the one-line error. Once every tick is
+    /// granted a child that exits 0 has finished its part: its last messages may still be in
+    /// flight to us, and a missing one is caught by the stall deadline.
+    fn casualty(&mut self, t: f64, all_granted: bool) -> Option<String> {
         let idx = (0..self.children.len()).find(|&i| {
             let c = &mut self.children[i];
-            c.poll().is_some()
-                && !c.expected_exit
-                && !(matches!(c.role, ChildRole::Agent { .. })
-                    && c.status.is_some_and(|s| s.success()))
+            let Some(status) = c.poll() else {
+                return false;
+            };
+            let finished =
+                status.success() && (all_granted || matches!(c.role, ChildRole::Agent { .. }));
+            !c.expected_exit && !finished
         })?;
         let c = &self.children[idx];
         let mut msg = format!(
@@ -368,7 +372,7 @@ fn drive(
         {
             ready += 1;
         }
-        if let Some(msg) = sup.casualty(0.0) {
+        if let Some(msg) = sup.casualty(0.0, false) {
             return Err(ProcessError::Failed(format!("{msg} (during start-up)")));
         }
         if !progress(0) {
@@ -565,7 +569,7 @@ fn drive(
                 ticks: std::mem::take(&mut headers),
             });
         }
-        if let Some(msg) = sup.casualty(t) {
+        if let Some(msg) = sup.casualty(t, granted == ticks) {
             return Err(ProcessError::Failed(msg));
         }
         if !progress(next) {
