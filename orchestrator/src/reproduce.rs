@@ -65,9 +65,11 @@ pub fn detm_axes() -> Vec<Axis> {
     };
     vec![
         axis("control.reference", &["consensus"]),
-        axis("trigger.alpha", &["0.25", "0.5", "1.0"]),
-        axis("trigger.gamma", &["1.0", "2.5", "5.0"]),
-        axis("trigger.sigma_min", &["0.001", "0.01", "0.1"]),
+        // σ_min barely moves anything (the rows at 0.001/0.01/0.1 agreed within their sd in a
+        // first 27-setting sweep), so its axis is two points and α, γ reach further.
+        axis("trigger.alpha", &["0.25", "0.5", "1.0", "2.0"]),
+        axis("trigger.gamma", &["1.0", "2.5", "5.0", "10.0"]),
+        axis("trigger.sigma_min", &["0.001", "0.1"]),
     ]
 }
 
@@ -325,10 +327,7 @@ pub fn render(r: &StudyResults, command: &str) -> String {
          mode, formation hold. Sorted by communication; the setting with the least communication whose mean worst-follower \
          RMSE stays at or below {RMSE_BOUND_M} m is marked.\n"
     );
-    let mut rows: Vec<(Setting, Vec<SweepRun>)> = sweep::settings(&detm_axes())
-        .into_iter()
-        .map(|st| (st.clone(), of(&r.detm, &st)))
-        .collect();
+    let mut rows = detm_rows(r);
     let trig = |runs: &[SweepRun]| {
         mean_of(&ok(runs), |m| Some(sweep::triggers_per_follower(m))).unwrap_or(f64::INFINITY)
     };
@@ -382,6 +381,14 @@ pub fn render(r: &StudyResults, command: &str) -> String {
 }
 
 /// What the tables say, in words, with the numbers of this study.
+/// Every DETM setting with its runs, in the order of `detm_axes`.
+fn detm_rows(r: &StudyResults) -> Vec<(Setting, Vec<SweepRun>)> {
+    sweep::settings(&detm_axes())
+        .into_iter()
+        .map(|st| (st.clone(), of(&r.detm, &st)))
+        .collect()
+}
+
 fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
     let paper = ok(&r.paper);
     let _ = writeln!(s, "\n## What the numbers say\n");
@@ -544,7 +551,7 @@ fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
                 s,
                 "- **The DETM sweep** finds the least communication at RMSE ≤ {RMSE_BOUND_M} m in consensus mode at {}: \
                  worst follower RMSE {} m with {} triggers per follower ({} %). With the paper's own parameters consensus \
-                 mode gives {} m: a smaller γ/α (a tighter threshold in steady state) buys accuracy with samples.",
+                 mode gives {} m.",
                 st.iter()
                     .filter(|(k, _)| k != "control.reference")
                     .map(|(k, v)| format!("{} = {v}", k.trim_start_matches("trigger.")))
@@ -560,9 +567,27 @@ fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
             );
         }
         None => {
+            let closest = detm_rows(r)
+                .into_iter()
+                .filter_map(|(st, runs)| {
+                    let ms = ok(&runs);
+                    (ms.len() == runs.len())
+                        .then(|| mean_of(&ms, worst_rmse))
+                        .flatten()
+                        .map(|w| (st, w))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
             let _ = writeln!(
                 s,
-                "- **The DETM sweep** found no setting with a mean worst-follower RMSE ≤ {RMSE_BOUND_M} m in consensus mode."
+                "- **The DETM sweep** found no setting with a mean worst-follower RMSE ≤ {RMSE_BOUND_M} m in consensus mode{}.",
+                closest.map_or(String::new(), |(st, w)| format!(
+                    "; the closest is {} at {w:.4} m",
+                    st.iter()
+                        .filter(|(k, _)| k != "control.reference")
+                        .map(|(k, v)| format!("{} = {v}", k.trim_start_matches("trigger.")))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
             );
         }
     }
@@ -607,12 +632,10 @@ mod tests {
             assert!(doc.contains(heading), "{heading} missing");
         }
         assert_eq!(doc.matches("| consensus / ").count(), 7);
-        assert_eq!(
-            doc.lines()
-                .filter(|l| l.starts_with("| 0.") || l.starts_with("| 1."))
-                .count(),
-            27,
-            "27 DETM rows"
-        );
+        let detm_rows = doc
+            .lines()
+            .filter(|l| ["| 0.", "| 1.", "| 2."].iter().any(|p| l.starts_with(p)))
+            .count();
+        assert_eq!(detm_rows, 32, "4 α × 4 γ × 2 σ_min DETM rows");
     }
 }
