@@ -412,23 +412,11 @@ fn bench_command(what: BenchWhat) -> ExitCode {
                 progress: !json && std::io::stderr().is_terminal(),
                 ..Default::default()
             };
-            match bench::comm::run_until(&opts, &|| !stop.requested()) {
-                Ok(report) => {
-                    if json {
-                        println!("{}", report.to_json());
-                    } else {
-                        print!("{}", report.table());
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(e) if e.is::<bench::comm::Interrupted>() => {
-                    ExitCode::from(stop.exit_code() as u8)
-                }
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(3)
-                }
-            }
+            bench_outcome(
+                bench::comm::run_until(&opts, &|| !stop.requested()),
+                &stop,
+                |r| Ok(if json { r.to_json() + "\n" } else { r.table() }),
+            )
         }
         BenchWhat::Lockstep {
             json,
@@ -459,31 +447,15 @@ fn bench_command(what: BenchWhat) -> ExitCode {
                 progress: !json && std::io::stderr().is_terminal(),
                 ..Default::default()
             };
-            match bench::lockstep::run_until(&opts, &|| !stop.requested()) {
-                Ok(report) => {
-                    if let Some(dir) = &plot {
-                        match bench::plots::draw(dir, &report, &comm, channel.as_deref()) {
-                            Ok(markdown) => print!("{markdown}"),
-                            Err(e) => {
-                                eprintln!("error: {e:#}");
-                                return ExitCode::from(3);
-                            }
-                        }
-                    } else if json {
-                        println!("{}", report.to_json());
-                    } else {
-                        print!("{}", report.table());
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(e) if e.is::<bench::comm::Interrupted>() => {
-                    ExitCode::from(stop.exit_code() as u8)
-                }
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(3)
-                }
-            }
+            bench_outcome(
+                bench::lockstep::run_until(&opts, &|| !stop.requested()),
+                &stop,
+                |r| match &plot {
+                    Some(dir) => bench::plots::draw(dir, r, &comm, channel.as_deref()),
+                    None if json => Ok(r.to_json() + "\n"),
+                    None => Ok(r.table()),
+                },
+            )
         }
         BenchWhat::Channel { json, quick } => {
             let opts = bench::channel::ChannelOpts {
@@ -491,23 +463,30 @@ fn bench_command(what: BenchWhat) -> ExitCode {
                 progress: !json && std::io::stderr().is_terminal(),
                 ..Default::default()
             };
-            match bench::channel::run_until(&opts, &|| !stop.requested()) {
-                Ok(report) => {
-                    if json {
-                        println!("{}", report.to_json());
-                    } else {
-                        print!("{}", report.table());
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(e) if e.is::<bench::comm::Interrupted>() => {
-                    ExitCode::from(stop.exit_code() as u8)
-                }
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(3)
-                }
-            }
+            bench_outcome(
+                bench::channel::run_until(&opts, &|| !stop.requested()),
+                &stop,
+                |r| Ok(if json { r.to_json() + "\n" } else { r.table() }),
+            )
+        }
+    }
+}
+
+/// Print a finished bench's `render`ing, or end as the error (exit 3) or the signal (130/143).
+fn bench_outcome<R>(
+    result: anyhow::Result<R>,
+    stop: &Stop,
+    render: impl FnOnce(&R) -> anyhow::Result<String>,
+) -> ExitCode {
+    match result.and_then(|r| render(&r)) {
+        Ok(text) => {
+            print!("{text}");
+            ExitCode::SUCCESS
+        }
+        Err(e) if e.is::<bench::comm::Interrupted>() => ExitCode::from(stop.exit_code() as u8),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(3)
         }
     }
 }

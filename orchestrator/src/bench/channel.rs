@@ -32,7 +32,7 @@ use shoal_channel::{ChannelCore, Delivery, Event, LeaderEstimate, StateSample};
 use super::comm::Interrupted;
 use super::lockstep::{Load, LoadMeter, TempRuns, inline_once, leftover_shm, process_once};
 use super::swarm::{self, Graph, SwarmSpec, Trigger};
-use super::{BenchDoc, Check, Percentiles, ns_histogram};
+use super::{BenchDoc, Check, Percentiles, median, ns_histogram};
 use crate::plan::RunPlan;
 
 /// Followers of the bench's swarm: with the leader, 100 agents.
@@ -133,20 +133,6 @@ pub struct ChannelResult {
     pub assumption1_violations: Option<u64>,
     /// Process rows: the run ids (all their /dev/shm files were removed).
     pub run_ids: Vec<String>,
-}
-
-fn median(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let m = s.len() / 2;
-    if s.len().is_multiple_of(2) {
-        (s[m - 1] + s[m]) / 2.0
-    } else {
-        s[m]
-    }
 }
 
 fn sample(sender: u32, seq: u64, t: f64) -> StateSample {
@@ -715,22 +701,13 @@ impl BenchDoc<ChannelResult, ChannelSettings> {
             );
         }
         let _ = writeln!(s);
-        for c in &self.checks {
-            let _ = writeln!(
-                s,
-                "check: {} = {:.1} (want {} {}): {} — {}",
-                c.name,
-                c.value,
-                c.op,
-                c.limit,
-                if c.holds { "holds" } else { "DOES NOT HOLD" },
-                c.detail
-            );
-        }
-        for n in &self.notes {
-            let _ = writeln!(s, "note: {n}");
-        }
-        let _ = writeln!(s, "({:.1} s)", self.settings.elapsed_s);
+        super::write_footer(
+            &mut s,
+            &self.checks,
+            &self.notes,
+            self.settings.elapsed_s,
+            1,
+        );
         s
     }
 }

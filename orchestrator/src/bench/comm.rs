@@ -1256,22 +1256,13 @@ impl BenchDoc<CommResult, CommSettings> {
         if !self.checks.is_empty() {
             let _ = writeln!(s);
         }
-        for c in &self.checks {
-            let _ = writeln!(
-                s,
-                "check: {} = {:.1} (want {} {}): {} — {}",
-                c.name,
-                c.value,
-                c.op,
-                c.limit,
-                if c.holds { "holds" } else { "DOES NOT HOLD" },
-                c.detail
-            );
-        }
-        for n in &self.notes {
-            let _ = writeln!(s, "note: {n}");
-        }
-        let _ = writeln!(s, "({:.1} s)", self.settings.elapsed_s);
+        super::write_footer(
+            &mut s,
+            &self.checks,
+            &self.notes,
+            self.settings.elapsed_s,
+            1,
+        );
         s
     }
 }

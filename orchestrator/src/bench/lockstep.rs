@@ -48,7 +48,7 @@ use shoal_channel::{
 use shoal_plant::PlantCore;
 
 use super::comm::Interrupted;
-use super::{BenchDoc, Check, Percentiles, hw, ns_histogram, swarm};
+use super::{BenchDoc, Check, Percentiles, hw, median, ns_histogram, swarm};
 use crate::inline::{self, EngineError};
 use crate::metrics::Communication;
 use crate::plan::RunPlan;
@@ -706,20 +706,6 @@ fn pool_headers(
     }
 }
 
-fn median(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let m = s.len() / 2;
-    if s.len().is_multiple_of(2) {
-        (s[m - 1] + s[m]) / 2.0
-    } else {
-        s[m]
-    }
-}
-
 struct Case {
     scenario: Scenario,
     followers: usize,
@@ -1109,22 +1095,13 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
             );
         }
         let _ = writeln!(s);
-        for c in &self.checks {
-            let _ = writeln!(
-                s,
-                "check: {} = {:.3} (want {} {}): {} — {}",
-                c.name,
-                c.value,
-                c.op,
-                c.limit,
-                if c.holds { "holds" } else { "DOES NOT HOLD" },
-                c.detail
-            );
-        }
-        for n in &self.notes {
-            let _ = writeln!(s, "note: {n}");
-        }
-        let _ = writeln!(s, "({:.1} s)", self.settings.elapsed_s);
+        super::write_footer(
+            &mut s,
+            &self.checks,
+            &self.notes,
+            self.settings.elapsed_s,
+            3,
+        );
         s
     }
 }

@@ -51,6 +51,49 @@ impl<R: Serialize, S: Serialize> BenchDoc<R, S> {
     }
 }
 
+/// The median of `v` (0 for none): every bench reports medians over its repeats.
+pub fn median(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let m = s.len() / 2;
+    if s.len().is_multiple_of(2) {
+        (s[m - 1] + s[m]) / 2.0
+    } else {
+        s[m]
+    }
+}
+
+/// The end of every bench table: one line per check (value to `decimals`), the notes, the
+/// elapsed time.
+pub fn write_footer(
+    s: &mut String,
+    checks: &[Check],
+    notes: &[String],
+    elapsed_s: f64,
+    decimals: usize,
+) {
+    use std::fmt::Write as _;
+    for c in checks {
+        let _ = writeln!(
+            s,
+            "check: {} = {:.decimals$} (want {} {}): {} — {}",
+            c.name,
+            c.value,
+            c.op,
+            c.limit,
+            if c.holds { "holds" } else { "DOES NOT HOLD" },
+            c.detail
+        );
+    }
+    for n in notes {
+        let _ = writeln!(s, "note: {n}");
+    }
+    let _ = writeln!(s, "({elapsed_s:.1} s)");
+}
+
 /// A claim computed from the results, e.g. "iceoryx2 1 MiB p50 / 64 B p50 ≤ 3".
 #[derive(Debug, Clone, Serialize)]
 pub struct Check {
