@@ -80,13 +80,13 @@ fn expected_counts(dir: &Path) -> serde_json::Value {
 
 #[test]
 fn a_run_recording_reads_back_with_the_python_mcap_reader() {
-    if !python_has_mcap() {
-        eprintln!(
-            "SKIP a_run_recording_reads_back_with_the_python_mcap_reader: \
-             `python3 -c \"import mcap\"` fails (pip install mcap)"
-        );
-        return;
-    }
+    // The reader is part of the test command (README, `.ci/run`): without it this test fails
+    // rather than passes unread.
+    assert!(
+        python_has_mcap(),
+        "`python3 -c \"import mcap\"` fails: install the independent reader with \
+         `python3 -m pip install mcap` (the README's test command does)"
+    );
     let tmp = tempfile::tempdir().expect("temp dir");
     let dir = tmp.path().join("run");
     let out = shoal(
