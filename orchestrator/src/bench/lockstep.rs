@@ -41,7 +41,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow, bail};
 use hdrhistogram::Histogram;
 use serde::Serialize;
-use shoal_agents::{Agent, LeaderReference};
+use shoal_agents::Agent;
 use shoal_channel::{
     AgentTelemetry, ChannelCore, Delivery, Dof6, Event, StateSample, VehicleRecord, VehicleState,
 };
@@ -53,7 +53,7 @@ use crate::inline::{self, EngineError};
 use crate::metrics::Communication;
 use crate::plan::RunPlan;
 use crate::processes::engine::{self as process_engine, Pace, ProcessError, ProcessOptions};
-use crate::record::{Recorder, RecorderSetup, RecorderThread};
+use crate::record::{Recorder, RecorderThread};
 use crate::scenario::Scenario;
 
 /// Swarm sizes of the default run.
@@ -344,17 +344,7 @@ impl Drop for TempRuns {
 
 /// The recorder of a run, set up exactly as `shoal run` sets it up.
 pub fn recorder_for(plan: &RunPlan, dir: &Path) -> Result<RecorderThread> {
-    let setup = RecorderSetup {
-        dt: plan.dt,
-        ticks: plan.ticks,
-        record_every: plan.record_every,
-        window_s: plan.window_s,
-        roster: plan.roster.clone(),
-        schedule: plan.schedule.clone(),
-        leader: LeaderReference::new(plan.leader_path.clone()),
-        leader_period_s: plan.leader_period_s,
-    };
-    let recorder = Recorder::create(dir, setup)
+    let recorder = Recorder::create(dir, crate::run::recorder_setup(plan))
         .with_context(|| format!("{}: creating the recording", dir.display()))?;
     RecorderThread::spawn(recorder).context("starting the recorder")
 }
