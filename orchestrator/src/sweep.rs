@@ -151,6 +151,11 @@ pub fn run(
                         return;
                     };
                     let outcome = metrics_only(&sc, stop);
+                    // A run cut short by Ctrl-C is no result: leave it out rather than count
+                    // it as a failure.
+                    if stop.requested() && outcome.is_err() {
+                        return;
+                    }
                     if let Ok(mut r) = results.lock() {
                         r.push((
                             i,
