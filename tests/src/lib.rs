@@ -82,7 +82,8 @@ pub fn describe(out: &Output) -> String {
     )
 }
 
-/// A `shoal run` started in the background, with its run id (the first line it prints).
+/// A `shoal run` (or `shoal sweep`) started in the background, with its id (the first line it
+/// prints).
 pub struct Background {
     pub child: std::process::Child,
     pub run_id: String,
@@ -112,10 +113,11 @@ impl Background {
         let first = rx
             .recv_timeout(Duration::from_secs(10))
             .unwrap_or_else(|_| panic!("shoal {args:?} printed no run id"));
-        let run_id = first
-            .strip_prefix("run ")
-            .unwrap_or_else(|| panic!("first line is not the run id: {first}"))
-            .to_string();
+        // `run <id>` or `sweep <id>: …`
+        let run_id = match first.split_whitespace().collect::<Vec<_>>()[..] {
+            ["run", id, ..] | ["sweep", id, ..] => id.trim_end_matches(':').to_string(),
+            _ => panic!("first line is not the run id: {first}"),
+        };
         Self {
             child,
             run_id,
