@@ -66,9 +66,10 @@ pub fn detm_axes() -> Vec<Axis> {
     vec![
         axis("control.reference", &["consensus"]),
         // σ_min barely moves anything (the rows at 0.001/0.01/0.1 agreed within their sd in a
-        // first 27-setting sweep), so its axis is two points and α, γ reach further.
-        axis("trigger.alpha", &["0.25", "0.5", "1.0", "2.0"]),
-        axis("trigger.gamma", &["1.0", "2.5", "5.0", "10.0"]),
+        // first 27-setting sweep), so its axis is two points and α, γ reach further: the best
+        // setting of a 4 × 4 grid sat at its corner (α 0.25, γ 10).
+        axis("trigger.alpha", &["0.1", "0.25", "0.5", "1.0", "2.0"]),
+        axis("trigger.gamma", &["1.0", "2.5", "5.0", "10.0", "20.0"]),
         axis("trigger.sigma_min", &["0.001", "0.1"]),
     ]
 }
@@ -636,6 +637,6 @@ mod tests {
             .lines()
             .filter(|l| ["| 0.", "| 1.", "| 2."].iter().any(|p| l.starts_with(p)))
             .count();
-        assert_eq!(detm_rows, 32, "4 α × 4 γ × 2 σ_min DETM rows");
+        assert_eq!(detm_rows, 50, "5 α × 5 γ × 2 σ_min DETM rows");
     }
 }
