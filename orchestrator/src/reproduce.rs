@@ -22,6 +22,8 @@ pub struct StudyResults {
     pub paper: Vec<SweepRun>,
     pub triggers: Vec<SweepRun>,
     pub detm: Vec<SweepRun>,
+    /// The DETM grid of `sparse_axes` on the sparse swarm8 scenario.
+    pub sparse: Vec<SweepRun>,
     pub probes: Vec<SweepRun>,
 }
 
@@ -74,6 +76,30 @@ pub fn detm_axes() -> Vec<Axis> {
     ]
 }
 
+/// The sparse graph where the consensus terms carry the leader information: only USV 1 and
+/// USV 2 hear the leader (with a link outage, a thrust loss, an agent crash and acoustic loss).
+pub const SPARSE_SCENARIO: &str = "scenarios/swarm8-consensus-circle.toml";
+
+pub fn sparse_scenario() -> Result<Scenario, String> {
+    Scenario::from_toml_str(
+        include_str!("../../scenarios/swarm8-consensus-circle.toml"),
+        SPARSE_SCENARIO,
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// A coarser α × γ grid for the sparse scenario: σ ≈ γ/α from 0.5 to 200.
+pub fn sparse_axes() -> Vec<Axis> {
+    let axis = |k: &str, v: &[&str]| Axis {
+        key: k.into(),
+        values: v.iter().map(|s| s.to_string()).collect(),
+    };
+    vec![
+        axis("trigger.alpha", &["0.1", "0.5", "2.0"]),
+        axis("trigger.gamma", &["1.0", "5.0", "20.0"]),
+    ]
+}
+
 pub fn probe_settings() -> Vec<Setting> {
     vec![
         set(&[("control.feedforward", "none")]),
@@ -87,20 +113,27 @@ pub fn run_study(
     stop: &Stop,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> Result<StudyResults, String> {
-    let base = Scenario::paper().map_err(|e| e.to_string())?;
-    let section = |name: &str, settings: &[Setting]| -> Result<Vec<SweepRun>, String> {
-        let jobs = sweep::plan(&base, seeds, settings)?;
+    let paper = Scenario::paper().map_err(|e| e.to_string())?;
+    let sparse = sparse_scenario()?;
+    let on = |base: &Scenario, name: &str, settings: &[Setting]| -> Result<Vec<SweepRun>, String> {
+        let jobs = sweep::plan(base, seeds, settings)?;
         let runs = sweep::run(jobs, stop, &|d, t| progress(name, d, t));
         if stop.requested() {
             return Err("interrupted".into());
         }
         Ok(runs)
     };
+    let section = |name: &str, settings: &[Setting]| on(&paper, name, settings);
     Ok(StudyResults {
         seeds: seeds.to_vec(),
         paper: section("paper scenario", &[Vec::new()])?,
         triggers: section("triggers and holds", &trigger_settings())?,
         detm: section("DETM parameters", &sweep::settings(&detm_axes()))?,
+        sparse: on(
+            &sparse,
+            "DETM parameters, sparse graph",
+            &sweep::settings(&sparse_axes()),
+        )?,
         probes: section("probes", &probe_settings())?,
     })
 }
@@ -329,6 +362,35 @@ pub fn render(r: &StudyResults, command: &str) -> String {
          RMSE stays at or below {RMSE_BOUND_M} m is marked.\n"
     );
     let mut rows = detm_rows(r);
+    let best = detm_table(&mut s, &mut rows, true);
+
+    // 4. The same question on a sparse graph.
+    let _ = writeln!(s, "\n## The DETM parameters on a sparse graph\n");
+    let _ = writeln!(
+        s,
+        "`{SPARSE_SCENARIO}` as written (consensus mode, formation hold, 8 followers of which only USV 1 and USV 2 \
+         hear the leader, a link outage, a thrust loss, an agent crash with restart, acoustic loss), 600 s, over the \
+         same seeds. Here the neighbours' samples are how leader information reaches six of the eight followers. The \
+         worst follower is the crashed AUV 7 (it drifts while its agent is down), so the mean over followers is the \
+         column to compare.\n"
+    );
+    let mut sparse_rows: Vec<(Setting, Vec<SweepRun>)> = sweep::settings(&sparse_axes())
+        .into_iter()
+        .map(|st| (st.clone(), of(&r.sparse, &st)))
+        .collect();
+    detm_table(&mut s, &mut sparse_rows, false);
+
+    notes(&mut s, r, best.map(|i| rows[i].0.clone()));
+    s
+}
+
+/// A DETM table sorted by communication; with `mark_best`, the least communication at mean
+/// worst-follower RMSE ≤ the bound is marked and its index returned.
+fn detm_table(
+    s: &mut String,
+    rows: &mut [(Setting, Vec<SweepRun>)],
+    mark_best: bool,
+) -> Option<usize> {
     let trig = |runs: &[SweepRun]| {
         mean_of(&ok(runs), |m| Some(sweep::triggers_per_follower(m))).unwrap_or(f64::INFINITY)
     };
@@ -337,37 +399,42 @@ pub fn render(r: &StudyResults, command: &str) -> String {
         let ms = ok(runs);
         ms.len() == runs.len() && mean_of(&ms, worst_rmse).is_some_and(|w| w <= RMSE_BOUND_M)
     };
-    let best = rows.iter().position(|(_, runs)| meets(runs));
+    let best = if mark_best {
+        rows.iter().position(|(_, runs)| meets(runs))
+    } else {
+        None
+    };
     let _ = writeln!(
         s,
-        "| α | γ | σ_min | γ/α | runs ok | worst follower RMSE (m) | triggers per follower | reduction (%) | |"
+        "| α | γ | σ_min | γ/α | runs ok | mean follower RMSE (m) | worst follower RMSE (m) | triggers per follower | reduction (%) | |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
     for (i, (setting, runs)) in rows.iter().enumerate() {
         let v = |k: &str| {
             setting
                 .iter()
                 .find(|(kk, _)| kk == k)
-                .map_or("", |(_, v)| v.as_str())
+                .map_or("–", |(_, v)| v.as_str())
                 .to_string()
         };
         let ratio = v("trigger.gamma").parse::<f64>().unwrap_or(f64::NAN)
             / v("trigger.alpha").parse::<f64>().unwrap_or(f64::NAN);
         let ms = ok(runs);
         let mark = if Some(i) == best {
-            "**least communication at RMSE ≤ 0.15 m**"
+            format!("**least communication at RMSE ≤ {RMSE_BOUND_M} m**")
         } else {
-            ""
+            String::new()
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {ratio} | {}/{}{} | {} | {} | {} | {mark} |",
+            "| {} | {} | {} | {ratio} | {}/{}{} | {} | {} | {} | {} | {mark} |",
             v("trigger.alpha"),
             v("trigger.gamma"),
             v("trigger.sigma_min"),
             ms.len(),
             runs.len(),
             diverged(runs),
+            pm(&col(&ms, sweep::mean_rmse), 4),
             pm(&col(&ms, worst_rmse), 4),
             pm(&col(&ms, |m| Some(sweep::triggers_per_follower(m))), 1),
             pm(
@@ -376,12 +443,9 @@ pub fn render(r: &StudyResults, command: &str) -> String {
             ),
         );
     }
-
-    notes(&mut s, r, best.map(|i| rows[i].0.clone()));
-    s
+    best
 }
 
-/// What the tables say, in words, with the numbers of this study.
 /// Every DETM setting with its runs, in the order of `detm_axes`.
 fn detm_rows(r: &StudyResults) -> Vec<(Setting, Vec<SweepRun>)> {
     sweep::settings(&detm_axes())
@@ -390,6 +454,7 @@ fn detm_rows(r: &StudyResults) -> Vec<(Setting, Vec<SweepRun>)> {
         .collect()
 }
 
+/// What the tables say, in words, with the numbers of this study.
 fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
     let paper = ok(&r.paper);
     let _ = writeln!(s, "\n## What the numbers say\n");
@@ -592,6 +657,38 @@ fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
             );
         }
     }
+    // How often the sparse graph's runs finished, by the steady threshold σ ≈ γ/α.
+    let mut by_sigma: Vec<(f64, usize, usize)> = sweep::settings(&sparse_axes())
+        .into_iter()
+        .map(|st| {
+            let runs = of(&r.sparse, &st);
+            let num = |k: &str| {
+                st.iter()
+                    .find(|(kk, _)| kk == k)
+                    .and_then(|(_, v)| v.parse::<f64>().ok())
+                    .unwrap_or(f64::NAN)
+            };
+            (
+                num("trigger.gamma") / num("trigger.alpha"),
+                ok(&runs).len(),
+                runs.len(),
+            )
+        })
+        .collect();
+    by_sigma.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let _ = writeln!(
+        s,
+        "- **Why the consensus-mode winner wins, and where it fails.** In the paper scenario every follower hears the \
+         leader, and a neighbour counts only while its last sample is younger than `neighbor_timeout_s`; a setting that \
+         samples rarely lets the neighbours time out, and the follower then tracks the leader alone, with leader-mode \
+         errors (measured in docs/decisions.md). On the sparse graph, where the neighbours carry the leader information, \
+         runs finished by steady threshold γ/α: {}.",
+        by_sigma
+            .iter()
+            .map(|(sigma, done, all)| format!("{sigma} → {done}/{all}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     let _ = writeln!(
         s,
         "- **Initial states.** The paper does not state them; SPEC §3 starts each follower within 10 m of its slot (from \
@@ -621,13 +718,23 @@ mod tests {
             paper: section(&[Vec::new()]),
             triggers: section(&trigger_settings()),
             detm: section(&sweep::settings(&detm_axes())),
+            sparse: {
+                let mut sparse = sparse_scenario().expect("swarm8");
+                sparse.clip_duration(5.0).expect("clip");
+                sweep::run(
+                    sweep::plan(&sparse, &[1], &sweep::settings(&sparse_axes())).expect("plan"),
+                    &stop,
+                    &|_, _| {},
+                )
+            },
             probes: section(&probe_settings()),
         };
         let doc = render(&r, "test");
         for heading in [
             "## The paper scenario",
             "## Communication against error",
-            "## The DETM parameters",
+            "## The DETM parameters in consensus mode",
+            "## The DETM parameters on a sparse graph",
             "## What the numbers say",
         ] {
             assert!(doc.contains(heading), "{heading} missing");
@@ -637,6 +744,10 @@ mod tests {
             .lines()
             .filter(|l| ["| 0.", "| 1.", "| 2."].iter().any(|p| l.starts_with(p)))
             .count();
-        assert_eq!(detm_rows, 50, "5 α × 5 γ × 2 σ_min DETM rows");
+        assert_eq!(
+            detm_rows,
+            50 + 9,
+            "5 α × 5 γ × 2 σ_min DETM rows, 3 α × 3 γ on the sparse graph"
+        );
     }
 }
