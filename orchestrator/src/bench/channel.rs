@@ -620,22 +620,11 @@ impl BenchDoc<ChannelResult, ChannelSettings> {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "shoal bench channel{} — {} agents at {} Hz; {} × {} ({}), {}{}; {} repeat(s), medians",
+            "shoal bench channel{} — {} agents at {} Hz; {}; {} repeat(s), medians",
             if self.settings.quick { " --quick" } else { "" },
             self.settings.agents,
             self.settings.rate_hz,
-            h.cores,
-            h.cpu,
-            h.kernel,
-            if h.virtualized {
-                "virtualized"
-            } else {
-                "bare metal"
-            },
-            h.hypervisor
-                .as_deref()
-                .map(|v| format!(" ({v})"))
-                .unwrap_or_default(),
+            h.summary(),
             self.settings.repeats
         );
         let _ = writeln!(

@@ -1170,20 +1170,9 @@ impl BenchDoc<CommResult, CommSettings> {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "shoal bench comm{} — {} × {} ({}), {}{}",
+            "shoal bench comm{} — {}",
             if self.settings.quick { " --quick" } else { "" },
-            h.cores,
-            h.cpu,
-            h.kernel,
-            if h.virtualized {
-                "virtualized"
-            } else {
-                "bare metal"
-            },
-            h.hypervisor
-                .as_deref()
-                .map(|v| format!(" ({v})"))
-                .unwrap_or_default()
+            h.summary()
         );
         let _ = writeln!(
             s,

@@ -24,6 +24,28 @@ pub struct Hardware {
     pub memory_gib: Option<f64>,
 }
 
+impl Hardware {
+    /// One line for a table's title: "2 × Intel(R) Xeon(R) Processor (Linux 6.18),
+    /// virtualized (KVMKVMKVM)".
+    pub fn summary(&self) -> String {
+        format!(
+            "{} × {} ({}), {}{}",
+            self.cores,
+            self.cpu,
+            self.kernel,
+            if self.virtualized {
+                "virtualized"
+            } else {
+                "bare metal"
+            },
+            self.hypervisor
+                .as_deref()
+                .map(|v| format!(" ({v})"))
+                .unwrap_or_default()
+        )
+    }
+}
+
 /// Describe this machine. Never fails: unknown fields are "unknown" / None.
 pub fn detect() -> Hardware {
     let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();

@@ -1019,20 +1019,9 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "shoal bench lockstep{} — {} × {} ({}), {}{}; {} repeat(s) per case, medians",
+            "shoal bench lockstep{} — {}; {} repeat(s) per case, medians",
             if self.settings.quick { " --quick" } else { "" },
-            h.cores,
-            h.cpu,
-            h.kernel,
-            if h.virtualized {
-                "virtualized"
-            } else {
-                "bare metal"
-            },
-            h.hypervisor
-                .as_deref()
-                .map(|v| format!(" ({v})"))
-                .unwrap_or_default(),
+            h.summary(),
             self.settings.repeats
         );
         let _ = writeln!(
