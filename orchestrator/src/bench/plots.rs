@@ -704,39 +704,7 @@ where
             },
         ),
     ];
-    let (ylo, yhi) = log_bounds(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)), 1.8);
-    let mut chart = ChartBuilder::on(&left)
-        .caption("mean per tick", font(22))
-        .margin(20)
-        .x_label_area_size(55)
-        .y_label_area_size(90)
-        .build_cartesian_2d(
-            (0.8f64..xmax).log_scale().with_key_points(ls.sizes()),
-            (ylo..yhi * 4.0).log_scale(),
-        )?;
-    chart
-        .configure_mesh()
-        .x_desc("followers")
-        .y_desc("µs per tick")
-        .axis_desc_style(font(20))
-        .label_style(font(18))
-        .x_label_formatter(&|v| si(*v))
-        .y_label_formatter(&|v| si(*v))
-        .light_line_style(WHITE.mix(0.0))
-        .bold_line_style(BLACK.mix(0.12))
-        .draw()?;
-    for (label, pts, st) in &series {
-        line(&mut chart, pts, *st, Some(label))?;
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(font(17))
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK.mix(0.4))
-        .margin(10)
-        .legend_area_size(50)
-        .draw()?;
+    log_panel(&left, "mean per tick", "µs per tick", ls, xmax, &series)?;
 
     // Right: latency percentiles.
     let pct: Vec<Series> = [
@@ -775,9 +743,25 @@ where
         ]
     })
     .collect();
-    let (ylo, yhi) = log_bounds(pct.iter().flat_map(|s| s.1.iter().map(|p| p.1)), 1.8);
-    let mut chart = ChartBuilder::on(&right)
-        .caption("per-tick latency percentiles", font(22))
+    log_panel(&right, "per-tick latency percentiles", "µs", ls, xmax, &pct)
+}
+
+/// A log–log panel of `series` against the number of followers, legend upper left.
+fn log_panel<DB>(
+    area: &DrawingArea<DB, Shift>,
+    caption: &str,
+    y_desc: &str,
+    ls: &Lockstep,
+    xmax: f64,
+    series: &[Series],
+) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let (ylo, yhi) = log_bounds(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)), 1.8);
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, font(22))
         .margin(20)
         .x_label_area_size(55)
         .y_label_area_size(90)
@@ -788,7 +772,7 @@ where
     chart
         .configure_mesh()
         .x_desc("followers")
-        .y_desc("µs")
+        .y_desc(y_desc)
         .axis_desc_style(font(20))
         .label_style(font(18))
         .x_label_formatter(&|v| si(*v))
@@ -796,7 +780,7 @@ where
         .light_line_style(WHITE.mix(0.0))
         .bold_line_style(BLACK.mix(0.12))
         .draw()?;
-    for (label, pts, st) in &pct {
+    for (label, pts, st) in series {
         line(&mut chart, pts, *st, Some(label))?;
     }
     chart
