@@ -680,20 +680,29 @@ pub struct Waiter {
 /// Block at most this long per wait before re-checking (never needed when no wake-up is lost).
 const SAFETY_NET: Duration = Duration::from_millis(100);
 
+/// The two services a waiter and its wakers share: `wake/<who>` and `park/<who>`.
+fn open_wake_and_park(
+    node: &Node<Svc>,
+    who: &str,
+) -> Result<(EventService, Blackboard), IpcError> {
+    let ev = node
+        .service_builder(&service_name(&names::wake(who))?)
+        .event()
+        .open()
+        .map_err(err("wake service"))?;
+    let bb: Blackboard = node
+        .service_builder(&service_name(&names::park(who))?)
+        .blackboard_opener::<u64>()
+        .open()
+        .map_err(err("park blackboard"))?;
+    Ok((ev, bb))
+}
+
 impl Waiter {
     /// The waiter of process `who` (its `wake/<who>` listener and `park/<who>` word).
     pub fn open(node: &Node<Svc>, who: &str, budget: WaitBudget) -> Result<Self, IpcError> {
-        let ev = node
-            .service_builder(&service_name(&names::wake(who))?)
-            .event()
-            .open()
-            .map_err(err("wake service"))?;
+        let (ev, bb) = open_wake_and_park(node, who)?;
         let listener = ev.listener_builder().create().map_err(err("listener"))?;
-        let bb: Blackboard = node
-            .service_builder(&service_name(&names::park(who))?)
-            .blackboard_opener::<u64>()
-            .open()
-            .map_err(err("park blackboard"))?;
         let writer = bb.writer_builder().create().map_err(err("park writer"))?;
         let park = writer.entry::<ParkWord>(&0).map_err(err("park entry"))?;
         Ok(Self {
@@ -789,17 +798,8 @@ pub struct Waker {
 
 impl Waker {
     pub fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
-        let ev = node
-            .service_builder(&service_name(&names::wake(who))?)
-            .event()
-            .open()
-            .map_err(err("wake service"))?;
+        let (ev, bb) = open_wake_and_park(node, who)?;
         let notifier = ev.notifier_builder().create().map_err(err("notifier"))?;
-        let bb: Blackboard = node
-            .service_builder(&service_name(&names::park(who))?)
-            .blackboard_opener::<u64>()
-            .open()
-            .map_err(err("park blackboard"))?;
         let reader = bb.reader_builder().create().map_err(err("park reader"))?;
         let park = reader.entry::<ParkWord>(&0).map_err(err("park entry"))?;
         Ok(Self {
