@@ -681,10 +681,7 @@ pub struct Waiter {
 const SAFETY_NET: Duration = Duration::from_millis(100);
 
 /// The two services a waiter and its wakers share: `wake/<who>` and `park/<who>`.
-fn open_wake_and_park(
-    node: &Node<Svc>,
-    who: &str,
-) -> Result<(EventService, Blackboard), IpcError> {
+fn open_wake_and_park(node: &Node<Svc>, who: &str) -> Result<(EventService, Blackboard), IpcError> {
     let ev = node
         .service_builder(&service_name(&names::wake(who))?)
         .event()
