@@ -17,7 +17,7 @@ pub enum EngineError {
     Step(#[from] StepError),
     /// The sink failed (a full disk).
     #[error("writing the recording: {0}")]
-    Sink(#[from] std::io::Error),
+    Sink(std::io::Error),
     /// The run's [`Stop`] was set.
     #[error(transparent)]
     Interrupted(#[from] Interrupted),
@@ -63,4 +63,12 @@ pub fn run(
     progress: impl FnMut(u64),
 ) -> Result<LoopOutcome, EngineError> {
     run_probed(plan, sink, stop, &mut (), progress)
+}
+
+// By hand rather than `#[from]`, which would make the I/O error also the error's source: the
+// one-line report (`{e:#}`) would then print its text twice.
+impl From<std::io::Error> for EngineError {
+    fn from(e: std::io::Error) -> Self {
+        EngineError::Sink(e)
+    }
 }

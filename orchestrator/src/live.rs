@@ -11,7 +11,9 @@ use shoal_processes::live::{InjectAnswer, send_inject};
 use shoal_processes::{FaultIntake, registry};
 use shoal_protocol::ScheduledFault;
 
-use crate::scenario::Scenario;
+use shoal_protocol::time::tick_seconds;
+
+use crate::scenario::{Scenario, ScenarioError};
 
 /// The orchestrator's side: the scenario as it grows.
 pub(crate) struct LiveControl {
@@ -19,10 +21,14 @@ pub(crate) struct LiveControl {
     resolved: PathBuf,
 }
 
+/// The comment that carries what the user typed (`key=value` pairs) to the orchestrator, so
+/// that its errors quote that instead of the TOML lines made from it.
+const TYPED: &str = "# shoal inject: ";
+
 /// Split `kind=bias target="AUV 4" channel=yaw value=5` into TOML lines (spaces inside quotes
-/// or brackets stay).
-fn pairs_to_toml(text: &str) -> String {
-    let mut lines = Vec::new();
+/// or brackets stay). A word without `=` is a value with a space in it that lost its quotes.
+fn pairs_to_toml(text: &str) -> Result<String, String> {
+    let mut words = Vec::new();
     let mut cur = String::new();
     let mut quote = false;
     let mut depth = 0i32;
@@ -35,26 +41,41 @@ fn pairs_to_toml(text: &str) -> String {
         }
         if c.is_whitespace() && !quote && depth == 0 {
             if !cur.is_empty() {
-                lines.push(std::mem::take(&mut cur));
+                words.push(std::mem::take(&mut cur));
             }
         } else {
             cur.push(c);
         }
     }
     if !cur.is_empty() {
-        lines.push(cur);
+        words.push(cur);
     }
-    // `kind=bias` as people type it: a bare word that is not a TOML value becomes a string.
-    let lines: Vec<String> = lines
-        .into_iter()
-        .map(|l| match l.split_once('=') {
+    let mut lines: Vec<String> = Vec::with_capacity(words.len());
+    for w in &words {
+        match w.split_once('=') {
+            // `kind=bias` as people type it: a bare word that is not a TOML value is a string.
             Some((k, v)) if v.parse::<toml_edit::Value>().is_err() => {
-                format!("{}={:?}", k.trim(), v.trim())
+                lines.push(format!("{}={:?}", k.trim(), v.trim()));
             }
-            _ => l,
-        })
-        .collect();
-    format!("[[fault]]\n{}\n", lines.join("\n"))
+            Some(_) => lines.push(w.clone()),
+            None => {
+                let hint = match lines.last().and_then(|l| l.split_once('=')) {
+                    Some((k, v)) => format!(
+                        "; a value with a space needs quotes: {k}=\"{} {w}\"",
+                        v.trim_matches('"')
+                    ),
+                    None => String::new(),
+                };
+                return Err(format!("`{w}` in `{text}` is not a key=value pair{hint}"));
+            }
+        }
+    }
+    Ok(format!("[[fault]]\n{}\n{TYPED}{text}\n", lines.join("\n")))
+}
+
+/// What the user typed, when the fault text came from `key=value` pairs.
+fn typed(text: &str) -> Option<&str> {
+    text.lines().rev().find_map(|l| l.strip_prefix(TYPED))
 }
 
 /// A parse error in one line.
@@ -81,7 +102,7 @@ pub(crate) fn fault_text(arg: &str) -> Result<String, String> {
             "{arg}: neither a file nor key=value pairs such as kind=bias target=4 channel=yaw value=5"
         ));
     }
-    Ok(pairs_to_toml(arg))
+    pairs_to_toml(arg)
 }
 
 impl FaultIntake for LiveControl {
@@ -112,7 +133,16 @@ impl LiveControl {
         earliest: u64,
         dt: f64,
     ) -> Result<Vec<ScheduledFault>, String> {
-        let earliest_t = shoal_protocol::time::tick_time(earliest, dt);
+        let earliest_t = tick_seconds(earliest, dt);
+        // Errors quote what the user typed when the text came from key=value pairs; the line
+        // numbers of the TOML made from them would mean nothing to the user.
+        let quote = |e: ScenarioError| match (typed(text), e) {
+            (Some(t), ScenarioError::Invalid { key, message, .. }) => {
+                let key = key.strip_prefix("fault[0].").unwrap_or(&key).to_string();
+                format!("`{t}`: {key}: {message}")
+            }
+            (_, e) => e.to_string(),
+        };
         // Pin the start time of every entry that has none or one in the past.
         let mut doc: toml_edit::DocumentMut = text
             .parse()
@@ -134,8 +164,8 @@ impl LiveControl {
         let before = self.scenario.faults.len();
         let mut merged = self.scenario.clone();
         merged
-            .merge_faults_str(&doc.to_string(), "inject")
-            .map_err(|e| e.to_string())?;
+            .merge_live_faults(&doc.to_string(), "inject")
+            .map_err(quote)?;
         let schedule = merged.fault_schedule();
         let added: Vec<ScheduledFault> = schedule
             .faults
@@ -227,15 +257,66 @@ mod tests {
 
     #[test]
     fn pairs_become_a_fault_table() {
-        let t = pairs_to_toml(r#"kind=bias target="AUV 4" channel=yaw value=5"#);
+        let typed = r#"kind=bias target="AUV 4" channel=yaw value=5"#;
+        let t = pairs_to_toml(typed).expect("pairs");
         assert_eq!(
             t,
-            "[[fault]]\nkind=\"bias\"\ntarget=\"AUV 4\"\nchannel=\"yaw\"\nvalue=5\n"
+            format!(
+                "[[fault]]\nkind=\"bias\"\ntarget=\"AUV 4\"\nchannel=\"yaw\"\nvalue=5\n{TYPED}{typed}\n"
+            )
         );
+        assert_eq!(super::typed(&t), Some(typed));
         let quoted =
-            pairs_to_toml(r#"kind="bias" target="AUV 4" channel="yaw" value=5.0 at_s=12.5"#);
+            pairs_to_toml(r#"kind="bias" target="AUV 4" channel="yaw" value=5.0 at_s=12.5"#)
+                .expect("pairs");
         let doc: toml_edit::DocumentMut = quoted.parse().expect("valid TOML");
         assert!(doc.get("fault").is_some());
+    }
+
+    #[test]
+    fn a_value_that_lost_its_quotes_gets_a_hint() {
+        let e = pairs_to_toml("kind=bias target=AUV 4 channel=yaw value=5").unwrap_err();
+        assert_eq!(
+            e,
+            "`4` in `kind=bias target=AUV 4 channel=yaw value=5` is not a key=value pair; a value \
+             with a space needs quotes: target=\"AUV 4\""
+        );
+    }
+
+    #[test]
+    fn an_injected_fault_error_quotes_what_was_typed() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let mut live = LiveControl::new(Scenario::paper().expect("paper"), dir.path());
+        let typed = r#"kind=bias target="USV 1" channel=heave value=1"#;
+        let e = live
+            .accept(&fault_text(typed).expect("pairs"), 100, 0.01)
+            .unwrap_err();
+        assert!(e.starts_with(&format!("`{typed}`: channel: ")), "{e}");
+        assert!(!e.contains("inject:"), "{e}");
+    }
+
+    #[test]
+    fn an_injected_bias_composes_with_a_scripted_one_on_the_same_channel() {
+        // The README's example against the paper scenario's own AUV 4 yaw bias from 500 s on.
+        let dir = tempfile::tempdir().expect("tmp");
+        let mut live = LiveControl::new(Scenario::paper().expect("paper"), dir.path());
+        let text = fault_text(r#"kind=bias target="AUV 4" channel=yaw value=5"#).expect("pairs");
+        let added = live.accept(&text, 1824, 0.01).expect("composes");
+        assert_eq!(added[0].at_s, 18.24, "the start time as it is written");
+        // A ramp on that bias contradicts it.
+        let ramp =
+            fault_text(r#"kind=ramp of=bias target="AUV 4" channel=yaw value=2 until_s=700"#)
+                .expect("pairs");
+        let e = live.accept(&ramp, 1900, 0.01).unwrap_err();
+        assert!(e.contains("sets the bias"), "{e}");
+        // On a 60 s run the scenario's bias never fires, so nothing overlaps it.
+        let mut short = Scenario::paper().expect("paper");
+        short.clip_duration(60.0).expect("60 s");
+        let mut live = LiveControl::new(short, dir.path());
+        let ramp = fault_text(r#"kind=ramp of=bias target="AUV 4" channel=yaw value=2 until_s=50"#)
+            .expect("pairs");
+        live.accept(&ramp, 100, 0.01)
+            .expect("the scenario's 500 s bias never fires");
     }
 
     #[test]

@@ -281,16 +281,9 @@ fn write_metrics(dir: &Path, m: &Metrics) -> anyhow::Result<()> {
         .with_context(|| format!("{}: writing metrics.json", dir.display()))
 }
 
-/// A simulated time as it is printed: rounded to the tick (no float noise such as
-/// 18.240000000000002), with as many decimals as dt has.
+/// A simulated time as it is printed: the start of its tick, without float noise.
 pub(crate) fn fmt_time(t: f64, dt: f64) -> String {
-    let decimals = (0..=9)
-        .find(|&d| {
-            let scaled = dt * 10f64.powi(d);
-            (scaled - scaled.round()).abs() < 1e-9 * scaled.max(1.0)
-        })
-        .unwrap_or(6) as usize;
-    format!("{:.*}", decimals, (t / dt).round() * dt)
+    shoal_protocol::time::tick_seconds((t / dt).round() as u64, dt).to_string()
 }
 
 /// What the recorder of a run needs to know before tick 0.
@@ -324,7 +317,7 @@ pub(crate) fn assemble_metrics(
     };
     let (followers, faults, communication, trace_digest) = recorder.summarize(span_s);
     Metrics {
-        schema: 2,
+        schema: 3,
         complete,
         t_reached_s: recorder.t_reached(),
         stopped: None,

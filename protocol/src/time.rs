@@ -19,6 +19,21 @@ pub fn first_tick_at_or_after(t: f64, dt: f64) -> u64 {
     k
 }
 
+/// t_k as a person writes it: the shortest decimal that is still the start of tick k
+/// (`first_tick_at_or_after` of it gives k back), so that 1824 × 0.01 prints as 18.24, not
+/// 18.240000000000002, and a file that records it replays on the same tick.
+pub fn tick_seconds(k: u64, dt: f64) -> f64 {
+    let exact = tick_time(k, dt);
+    for decimals in 0..=12 {
+        let scale = 10f64.powi(decimals);
+        let v = (exact * scale).round() / scale;
+        if (v - exact).abs() <= 1e-6 * dt && first_tick_at_or_after(v, dt) == k {
+            return v;
+        }
+    }
+    exact
+}
+
 /// Number of ticks in `duration` (duration must be a multiple of dt up to rounding).
 pub fn tick_count(duration: f64, dt: f64) -> u64 {
     (duration / dt).round() as u64
@@ -45,5 +60,20 @@ mod tests {
         }
         assert_eq!(first_tick_at_or_after(300.0, dt), 30000);
         assert_eq!(tick_count(800.0, 0.01), 80000);
+    }
+
+    #[test]
+    fn tick_seconds_are_short_and_land_on_their_tick() {
+        assert_eq!(tick_time(1824, 0.01), 18.240000000000002);
+        assert_eq!(tick_seconds(1824, 0.01), 18.24);
+        assert_eq!(tick_seconds(0, 0.01), 0.0);
+        assert_eq!(tick_seconds(7, 0.25), 1.75);
+        for dt in [0.01, 0.003, 0.1, 0.02, 1.0 / 3.0] {
+            for k in (0..200_000u64).step_by(7) {
+                let v = tick_seconds(k, dt);
+                assert_eq!(first_tick_at_or_after(v, dt), k, "dt {dt} k {k}: {v}");
+                assert!((v - tick_time(k, dt)).abs() <= 1e-6 * dt);
+            }
+        }
     }
 }

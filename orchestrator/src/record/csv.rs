@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use shoal_protocol::TELEMETRY_NONE;
 use shoal_protocol::time::tick_time;
@@ -22,10 +22,18 @@ const EVENTS_HEADER: &str = "t,kind,node,from,to,seq,sent_t,arrival_t,value,deta
 pub(crate) struct Csv {
     trajectory: BufWriter<File>,
     events: BufWriter<File>,
+    /// The two files' paths, for errors.
+    trajectory_path: PathBuf,
+    events_path: PathBuf,
     record_every: u64,
     dt: f64,
     /// Reused for every row.
     line: String,
+}
+
+/// An I/O error with the file it happened on ("…/events.csv: No space left on device").
+fn at(path: &Path, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }
 
 fn push_f64(line: &mut String, v: f64) {
@@ -42,14 +50,18 @@ fn push_opt(line: &mut String, v: Option<f64>) {
 impl Csv {
     /// Create both files in `dir` and write their headers.
     pub(crate) fn create(dir: &Path, record_every: u64, dt: f64) -> io::Result<Self> {
-        let mut trajectory =
-            BufWriter::with_capacity(1 << 20, File::create(dir.join("trajectory.csv"))?);
-        let mut events = BufWriter::with_capacity(1 << 20, File::create(dir.join("events.csv"))?);
-        writeln!(trajectory, "{TRAJECTORY_HEADER}")?;
-        writeln!(events, "{EVENTS_HEADER}")?;
+        let trajectory_path = dir.join("trajectory.csv");
+        let events_path = dir.join("events.csv");
+        let open = |p: &Path| File::create(p).map_err(|e| at(p, e));
+        let mut trajectory = BufWriter::with_capacity(1 << 20, open(&trajectory_path)?);
+        let mut events = BufWriter::with_capacity(1 << 20, open(&events_path)?);
+        writeln!(trajectory, "{TRAJECTORY_HEADER}").map_err(|e| at(&trajectory_path, e))?;
+        writeln!(events, "{EVENTS_HEADER}").map_err(|e| at(&events_path, e))?;
         Ok(Self {
             trajectory,
             events,
+            trajectory_path,
+            events_path,
             record_every: record_every.max(1),
             dt,
             line: String::with_capacity(1024),
@@ -102,7 +114,9 @@ impl Csv {
             }
             line.push('\n');
         }
-        self.trajectory.write_all(line.as_bytes())
+        self.trajectory
+            .write_all(line.as_bytes())
+            .map_err(|e| at(&self.trajectory_path, e))
     }
 
     fn events(&mut self, view: &TickView<'_>) -> io::Result<()> {
@@ -136,7 +150,9 @@ impl Csv {
             }
             line.push('\n');
         }
-        self.events.write_all(line.as_bytes())
+        self.events
+            .write_all(line.as_bytes())
+            .map_err(|e| at(&self.events_path, e))
     }
 }
 
@@ -150,7 +166,9 @@ impl Sink for Csv {
     }
 
     fn flush(&mut self) -> io::Result<()> {
-        self.trajectory.flush()?;
-        self.events.flush()
+        self.trajectory
+            .flush()
+            .map_err(|e| at(&self.trajectory_path, e))?;
+        self.events.flush().map_err(|e| at(&self.events_path, e))
     }
 }

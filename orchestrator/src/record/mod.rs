@@ -254,7 +254,7 @@ impl Recorder {
         } else {
             self.recorded.saturating_sub(1)
         };
-        tick_time(k, self.setup.dt)
+        shoal_protocol::time::tick_seconds(k, self.setup.dt)
     }
 
     /// Ticks k < K recorded.

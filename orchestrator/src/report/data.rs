@@ -165,6 +165,8 @@ pub(crate) struct RunData {
     pub scenario_summary: String,
     pub trajectory: Trajectory,
     pub events: Events,
+    /// Files of a partial run that could not be read (the page says so and draws without them).
+    pub unreadable: Vec<String>,
 }
 
 fn missing_or_io(path: &Path, err: std::io::Error) -> ReportError {
@@ -180,11 +182,26 @@ fn missing_or_io(path: &Path, err: std::io::Error) -> ReportError {
     }
 }
 
+/// A run folder's files are regular files; a device in their place (`/dev/full` for a full-disk
+/// test, `/dev/zero`) would be read forever.
+fn regular(path: &Path) -> Result<(), ReportError> {
+    match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() => Err(ReportError::Io {
+            path: path.to_path_buf(),
+            err: std::io::Error::other("not a regular file"),
+        }),
+        Ok(_) => Ok(()),
+        Err(e) => Err(missing_or_io(path, e)),
+    }
+}
+
 fn read_text(path: &Path) -> Result<String, ReportError> {
+    regular(path)?;
     std::fs::read_to_string(path).map_err(|e| missing_or_io(path, e))
 }
 
 fn open(path: &Path) -> Result<BufReader<File>, ReportError> {
+    regular(path)?;
     File::open(path)
         .map(|f| BufReader::with_capacity(1 << 20, f))
         .map_err(|e| missing_or_io(path, e))
@@ -212,7 +229,16 @@ impl RunData {
             })?;
         let scenario_summary = scenario.summary();
         let trajectory = read_trajectory(&dir.join("trajectory.csv"))?;
-        let events = read_events(&dir.join("events.csv"))?;
+        let mut unreadable = Vec::new();
+        // A run stopped by a full disk may have lost its events; draw what there is.
+        let events = match read_events(&dir.join("events.csv")) {
+            Ok(e) => e,
+            Err(e) if !metrics.complete => {
+                unreadable.push(e.to_string());
+                Events::default()
+            }
+            Err(e) => return Err(e),
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
             metrics,
@@ -220,6 +246,7 @@ impl RunData {
             scenario_summary,
             trajectory,
             events,
+            unreadable,
         })
     }
 }

@@ -52,18 +52,20 @@ fn is_link(kind: FaultKind) -> bool {
 
 /// Resolves and checks `raws` (the `[[fault]]` entries of one file) against `s`, whose
 /// `faults` are the ones already accepted. `existing_label` names those in messages when they
-/// come from another file.
+/// come from another file; with `only_firing` (live injection) the overlap check skips the
+/// existing faults that never fire in this run.
 pub(crate) fn resolve(
     src: &Source,
     raws: &[RawFault],
     s: &Scenario,
     existing_label: &str,
+    only_firing: bool,
 ) -> R<Vec<Fault>> {
     let mut out = Vec::with_capacity(raws.len());
     for (i, rf) in raws.iter().enumerate() {
         out.push(one(src, &KeyPath::root().key("fault").index(i), rf, s)?);
     }
-    check_overlaps(src, s, &out, existing_label)?;
+    check_overlaps(src, s, &out, existing_label, only_firing)?;
     check_restarts(src, s, &out)?;
     Ok(out)
 }
@@ -367,11 +369,27 @@ fn describe(f: &Fault, s: &Scenario) -> String {
     )
 }
 
-/// Two faults that set the same quantity of one channel at the same time contradict each other;
-/// a stuck channel ignores every other fault on it. Different quantities (λ and b) compose.
-fn check_overlaps(src: &Source, s: &Scenario, new: &[Fault], existing_label: &str) -> R<()> {
+/// Two faults on the same quantity of one channel at the same time: constant `effectiveness`
+/// faults compose (their values multiply) and so do constant `bias` faults (they add), as two
+/// independent faults of one actuator do; a ramp or an intermittent fault *sets* its quantity,
+/// so it contradicts any other fault on it; a stuck channel ignores every other fault on it.
+/// `only_firing`: existing faults that never fire in this run (they start after its end) are
+/// left out – live injection checks against the run as it is, not as it might be lengthened.
+fn check_overlaps(
+    src: &Source,
+    s: &Scenario,
+    new: &[Fault],
+    existing_label: &str,
+    only_firing: bool,
+) -> R<()> {
     let all: Vec<&Fault> = s.faults.iter().chain(new).collect();
     let old = s.faults.len();
+    let constant = |f: &Fault| {
+        matches!(
+            f.action,
+            FaultAction::Effectiveness { .. } | FaultAction::Bias { .. }
+        )
+    };
     for (bi, b) in all.iter().enumerate().skip(old) {
         let Some((bv, bc, bs)) = actuator_key(&b.action) else {
             continue;
@@ -381,18 +399,23 @@ fn check_overlaps(src: &Source, s: &Scenario, new: &[Fault], existing_label: &st
             let Some((av, ac, as_)) = actuator_key(&a.action) else {
                 continue;
             };
+            if only_firing && ai < old && !fires(a, s) {
+                continue;
+            }
             let (a0, a1) = window(a, s.dt_s);
             if av != bv || ac != bc || !(a0 < b1 && b0 < a1) {
                 continue;
             }
             let why = if as_ == Sets::Output || bs == Sets::Output {
                 "a stuck channel ignores every other fault on it"
-            } else if as_ != bs {
+            } else if as_ != bs || (constant(a) && constant(b)) {
                 continue;
             } else if bs == Sets::Effectiveness {
-                "two faults set the effectiveness of one channel at once"
+                "a ramp or an intermittent fault sets the effectiveness, so no other fault may act \
+                 on it at the same time (constant effectiveness faults multiply)"
             } else {
-                "two faults set the bias of one channel at once"
+                "a ramp or an intermittent fault sets the bias, so no other fault may act on it at \
+                 the same time (constant biases add)"
             };
             let other = if ai < old {
                 format!("fault[{ai}]{existing_label}")

@@ -104,6 +104,20 @@ impl Scenario {
         text: &str,
         origin: &str,
     ) -> Result<(), ScenarioError> {
+        self.merge(text, origin, false)
+    }
+
+    /// Faults injected into a run of this scenario (`shoal inject`): checked like
+    /// [`Scenario::merge_faults_str`], but against the faults that can still fire in the run.
+    pub(crate) fn merge_live_faults(
+        &mut self,
+        text: &str,
+        origin: &str,
+    ) -> Result<(), ScenarioError> {
+        self.merge(text, origin, true)
+    }
+
+    fn merge(&mut self, text: &str, origin: &str, live: bool) -> Result<(), ScenarioError> {
         let src = Source::parse(origin, text)?;
         if let Some(e) = src.first_non_finite() {
             return Err(e);
@@ -125,7 +139,7 @@ impl Scenario {
             ));
         }
         let raw: RawFaultsFile = toml::from_str(text).map_err(|e| src.de_error(&e))?;
-        let new = faults::resolve(&src, &raw.fault, self, " of the scenario")?;
+        let new = faults::resolve(&src, &raw.fault, self, " of the scenario", live)?;
         self.faults.extend(new);
         Ok(())
     }

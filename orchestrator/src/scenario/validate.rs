@@ -245,7 +245,7 @@ pub(crate) fn scenario(raw: RawScenario, src: &Source, default_name: &str) -> R<
         vehicles,
         faults: Vec::new(),
     };
-    s.faults = faults::resolve(src, &raw.fault, &s, "")?;
+    s.faults = faults::resolve(src, &raw.fault, &s, "", false)?;
     s.vehicles.sort_by_key(|v| v.id);
     Ok(s)
 }

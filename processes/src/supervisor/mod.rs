@@ -36,7 +36,7 @@ pub enum ProcessError {
     Ipc(#[from] IpcError),
     /// The sink failed (a full disk).
     #[error("writing the recording: {0}")]
-    Io(#[from] std::io::Error),
+    Io(std::io::Error),
 }
 
 /// Accepts faults injected into a running simulation (`shoal inject`): the orchestrator's
@@ -332,7 +332,10 @@ fn start_children(
     }
     let expected = sup.children.len();
     let mut ready = 0usize;
-    let deadline = Duration::from_secs(10) + Duration::from_millis(60) * expected as u32;
+    // A stall, not a total, so that a large swarm on a busy machine (a hundred processes, each
+    // mapping its shared memory while a build runs beside it) starts as long as it progresses;
+    // a child that hangs still ends the start-up within the limit of the last one that came up.
+    let mut last_progress = setup_started;
     while ready < expected {
         while ready_sub
             .receive()
@@ -340,15 +343,16 @@ fn start_children(
             .is_some()
         {
             ready += 1;
+            last_progress = Instant::now();
         }
         if let Some(msg) = sup.casualty(0.0, false) {
             return Err(ProcessError::Failed(format!("{msg} (during start-up)")));
         }
         stop.check()?;
-        if setup_started.elapsed() > deadline {
+        if last_progress.elapsed() > STARTUP_STALL {
             return Err(ProcessError::Failed(format!(
-                "only {ready} of {expected} processes started within {:.0} s",
-                deadline.as_secs_f64()
+                "only {ready} of {expected} processes started: none came up in the last {:.0} s",
+                STARTUP_STALL.as_secs_f64()
             )));
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -385,6 +389,9 @@ fn done_label(sup: &Supervisor<'_>, msg: &Ready) -> String {
     }
 }
 
+/// How long start-up may go without one more child reporting ready.
+const STARTUP_STALL: Duration = Duration::from_secs(15);
+
 #[allow(
     clippy::too_many_arguments,
     reason = "the I/O shell of the units: every argument is one resource of the run"
@@ -407,6 +414,13 @@ fn drive(
     let events_sub = ipc::subscriber(&services.channel_events, "channel events subscriber")?;
     let mut plant_waker = Waker::open(node, names::PLANT)?;
 
+    // Before the children and the registry entry: `shoal ps` lists the run as soon as it is
+    // stored, and an injection sent then must find a server, not vanish.
+    let inject_server = services
+        .inject
+        .server_builder()
+        .create()
+        .map_err(|e| IpcError::new("inject server", e))?;
     let ready_sub = start_children(services, sup, stop, setup_started)?;
     let mut rescued: Vec<(String, u64)> = Vec::new();
     let _ = entry.store();
@@ -417,11 +431,6 @@ fn drive(
         sup.plan.roster.members.iter().map(|m| m.id),
         ticks,
     );
-    let inject_server = services
-        .inject
-        .server_builder()
-        .create()
-        .map_err(|e| IpcError::new("inject server", e))?;
     let live_pub = ipc::publisher(&services.live_faults, "live-fault publisher")?;
     let mut live_count = 0u64;
     let policy = GrantPolicy {
@@ -474,7 +483,7 @@ fn drive(
                         }
                         let msg = format!(
                             "accepted: takes effect at t = {} s (tick {first})",
-                            first as f64 * dt
+                            shoal_protocol::time::tick_seconds(first, dt)
                         );
                         crate::live::reply(true, first, &msg)
                     }
@@ -559,6 +568,14 @@ fn drive(
             Pace::Scaled(f) => Duration::from_secs_f64((dt / f).clamp(0.001, 0.010)),
         };
         std::thread::sleep(nap);
+    }
+}
+
+// By hand rather than `#[from]`, which would make the I/O error also the error's source: the
+// one-line report (`{e:#}`) would then print its text twice.
+impl From<std::io::Error> for ProcessError {
+    fn from(e: std::io::Error) -> Self {
+        ProcessError::Io(e)
     }
 }
 
