@@ -39,14 +39,24 @@ pub(crate) struct FaultMetrics {
     pub kind: String,
     pub channel: Option<String>,
     pub value: Option<f64>,
-    /// max true error of the target in [at, at + 50 s].
+    /// Max true error of the target (the worst follower's for a fault without a target) in
+    /// [at, at + 50 s].
     pub peak_error_m: Option<f64>,
-    /// mean b̂ of the channel over [at + 40, at + 50] minus over [at − 10, at].
+    /// The error the formation shows without this fault: the larger of the same signal's peak
+    /// over [at − 50, at) and the peak, over [at, at + 50], of the followers of the target's
+    /// kind that no fault touches in that time.
+    #[serde(default)]
+    pub noise_m: Option<f64>,
+    /// Whether the peak exceeds 1.5 × `noise_m`; `false` reads "no measurable response".
+    #[serde(default)]
+    pub response: Option<bool>,
+    /// Mean b̂ of the channel over the last 10 s of the fault's active window (which ends at
+    /// `until_s` or 50 s after `at`, whichever is first) minus over [at − 10, at).
     pub bhat_shift: Option<f64>,
     /// λ̂ of the channel at the last tick the fault is active.
     pub lambda_hat_after: Option<f64>,
-    /// First time after `at` from which the target's error stays below 1.5× its RMSE over
-    /// [at − 50, at] for 10 s, minus `at`.
+    /// For a measurable response: from the peak on, the first time the error is back below
+    /// `noise_m` and stays there for 10 s, minus `at`.
     pub recovery_s: Option<f64>,
 }
 

@@ -44,7 +44,34 @@ pub(crate) const PAPER_REDUCTION: f64 = 0.996;
 /// The paper's fault peaks (USV 2 at 300 s, AUV 4 at 500 s), m.
 pub(crate) const PAPER_FAULT_PEAK_M: f64 = 0.19;
 
-fn is_paper(m: &Metrics) -> bool {
+/// The window and duration the paper's Table 2 is over.
+pub(crate) const PAPER_WINDOW_S: [f64; 2] = [100.0, 800.0];
+/// The paper's mission length, s.
+pub(crate) const PAPER_DURATION_S: f64 = 800.0;
+
+/// Whether the run's figures are over the paper's window of the paper's mission, so that they
+/// compare with Table 2; a shortened or re-windowed run does not.
+pub(crate) fn comparable_with_paper(m: &Metrics) -> bool {
+    m.window_s == PAPER_WINDOW_S && m.duration_s == PAPER_DURATION_S && m.complete
+}
+
+/// Why a paper-scenario run's figures do not compare with the paper's, in one sentence.
+pub(crate) fn not_comparable_because(m: &Metrics) -> Option<String> {
+    (is_paper(m) && !comparable_with_paper(m)).then(|| {
+        let run = if m.complete {
+            format!("{} s", m.duration_s)
+        } else {
+            format!("{} s, stopped at {} s", m.duration_s, m.t_reached_s)
+        };
+        format!(
+            "the paper's figures are over [{}, {}] s of its {} s mission; this run's are over \
+             [{}, {}] s of {run}, so the two are not comparable",
+            PAPER_WINDOW_S[0], PAPER_WINDOW_S[1], PAPER_DURATION_S, m.window_s[0], m.window_s[1]
+        )
+    })
+}
+
+pub(crate) fn is_paper(m: &Metrics) -> bool {
     m.scenario == "paper"
         && m.followers.len() == PAPER_TABLE2.len()
         && m.followers
@@ -71,6 +98,18 @@ pub(crate) fn render(m: &Metrics) -> String {
         m.scenario, m.engine, m.seed, m.ticks, m.dt_s, m.wall_s, rate
     );
     let paper = is_paper(m);
+    if !m.complete {
+        let _ = writeln!(
+            s,
+            "partial run: stopped at t = {} s of {} s ({}); the figures cover what was recorded",
+            m.t_reached_s,
+            m.duration_s,
+            m.stopped.as_deref().unwrap_or("stopped early")
+        );
+    }
+    if let Some(why) = not_comparable_because(m) {
+        let _ = writeln!(s, "note: {why}");
+    }
     let _ = write!(
         s,
         "{:<28}",
@@ -82,7 +121,12 @@ pub(crate) fn render(m: &Metrics) -> String {
     s.push('\n');
     let mut row = |label: &str, paper_vals: Option<Vec<String>>, vals: Vec<String>| {
         if let Some(p) = paper_vals {
-            let _ = write!(s, "{:<20}{:>8}", label, "paper");
+            let who = if comparable_with_paper(m) {
+                "paper"
+            } else {
+                "paper*"
+            };
+            let _ = write!(s, "{:<20}{:>8}", label, who);
             for v in p {
                 let _ = write!(s, "{v:>10}");
             }
@@ -166,6 +210,19 @@ pub(crate) fn render(m: &Metrics) -> String {
         let _ = write!(s, ": peak error {} m", cell(f.peak_error_m, 4));
         if paper {
             let _ = write!(s, " (paper ≤ {PAPER_FAULT_PEAK_M})");
+        }
+        match (f.response, f.noise_m) {
+            (Some(false), Some(n)) => {
+                let _ = write!(s, ", no measurable response (noise {n:.4} m)");
+            }
+            (Some(true), Some(n)) => {
+                let _ = write!(
+                    s,
+                    ", {:.1}× the noise {n:.4} m",
+                    f.peak_error_m.unwrap_or(0.0) / n
+                );
+            }
+            _ => {}
         }
         if let Some(l) = f.lambda_hat_after {
             let _ = write!(s, ", λ̂ after {l:.3}");

@@ -88,6 +88,8 @@ pub struct Background {
     pub child: std::process::Child,
     pub run_id: String,
     stdout: std::sync::mpsc::Receiver<String>,
+    /// Everything it has written to stderr so far (read by a thread, so it never blocks).
+    stderr: std::sync::Arc<std::sync::Mutex<String>>,
 }
 
 impl Background {
@@ -102,6 +104,19 @@ impl Background {
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start shoal {args:?}: {e}"));
         let out = child.stdout.take().expect("piped stdout");
+        let stderr = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        if let Some(err) = child.stderr.take() {
+            let sink = std::sync::Arc::clone(&stderr);
+            std::thread::spawn(move || {
+                for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+                    let mut all = sink
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner);
+                    all.push_str(&line);
+                    all.push('\n');
+                }
+            });
+        }
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             for line in std::io::BufReader::new(out).lines().map_while(Result::ok) {
@@ -122,12 +137,12 @@ impl Background {
             child,
             run_id,
             stdout: rx,
+            stderr,
         }
     }
 
     /// Wait for the process to end (at most `deadline`), returning its exit code and stderr.
     pub fn wait(mut self, deadline: Duration) -> (Option<i32>, String, String) {
-        use std::io::Read;
         let start = Instant::now();
         let status = loop {
             if let Ok(Some(s)) = self.child.try_wait() {
@@ -140,12 +155,22 @@ impl Background {
             }
             std::thread::sleep(Duration::from_millis(10));
         };
-        let mut err = String::new();
-        if let Some(mut e) = self.child.stderr.take() {
-            let _ = e.read_to_string(&mut err);
+        // The reader thread sees end of file once the process is gone; give it a moment.
+        let until = Instant::now() + Duration::from_secs(2);
+        while std::sync::Arc::strong_count(&self.stderr) > 1 && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
         }
+        let err = self.stderr_so_far();
         let out: Vec<String> = self.stdout.try_iter().collect();
         (status.code(), err, out.join("\n"))
+    }
+
+    /// What it has written to stderr so far.
+    pub fn stderr_so_far(&self) -> String {
+        self.stderr
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
     }
 
     pub fn signal(&self, sig: i32) {

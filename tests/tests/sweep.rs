@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use shoal_tests::{Background, describe, shoal};
+use shoal_tests::{Background, describe, eventually, shoal};
 
 fn csv_rows(path: &std::path::Path) -> Vec<Vec<String>> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -83,6 +83,13 @@ fn a_grid_runs_every_setting_for_every_seed() {
         mean("formation")
     );
     let md = std::fs::read_to_string(dir.join("sweep.md")).expect("sweep.md");
+    // The document says how to make it again, the shortened duration included.
+    assert!(
+        md.contains(
+            "`shoal sweep paper --seeds 1..2 --set 'trigger.hold=zoh,formation' --duration 30`"
+        ) && md.contains("Every run: 30 s at dt = 0.01 s"),
+        "{md}"
+    );
     for setting in ["trigger.hold=zoh", "trigger.hold=formation"] {
         let line = md
             .lines()
@@ -121,8 +128,8 @@ fn a_bad_set_is_refused_before_anything_runs() {
 fn ctrl_c_keeps_the_runs_that_finished() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let dir = tmp.path().join("sweep");
-    // 60 full 800 s runs take ~25 s on two cores: far longer than the wait before the signal,
-    // which is long enough for a few to finish.
+    // 60 full 800 s runs; the signal comes once two have finished, whatever the machine's speed
+    // (the sweep prints a line per finished run when stderr is not a terminal).
     let sweep = Background::start(&[
         "sweep",
         "paper",
@@ -131,14 +138,20 @@ fn ctrl_c_keeps_the_runs_that_finished() {
         "--out",
         dir.to_str().expect("path"),
     ]);
-    std::thread::sleep(Duration::from_secs(4));
+    assert!(
+        eventually(Duration::from_secs(300), || sweep
+            .stderr_so_far()
+            .contains(": 2 of 60 runs done")),
+        "no two runs finished: {}",
+        sweep.stderr_so_far()
+    );
     sweep.signal(2);
     let (code, stderr, _) = sweep.wait(Duration::from_secs(20));
     assert_eq!(code, Some(130), "{stderr}");
     assert!(stderr.contains("interrupted after"), "{stderr}");
     let rows = csv_rows(&dir.join("sweep.csv"));
     assert!(
-        (2..61).contains(&rows.len()),
+        (3..61).contains(&rows.len()),
         "a few runs finished, not all: {} rows",
         rows.len()
     );

@@ -309,9 +309,28 @@ pub(crate) fn render(r: &StudyResults, command: &str) -> String {
         "| AUV 4 yaw `bhat_shift` (b̂ over [540, 550] s minus over [490, 500] s) | learns the bias (Fig. 9) | {} N·m |",
         pm(&f4(&|f| f.bhat_shift), 3)
     );
+    let responded = |n: u32| {
+        let with = paper
+            .iter()
+            .filter(|m| fault_of(m, n).and_then(|f| f.response) == Some(true))
+            .count();
+        format!("{with} of {}", paper.len())
+    };
+    let ratio = |f: &FaultMetrics| match (f.peak_error_m, f.noise_m) {
+        (Some(p), Some(n)) if n > 0.0 => Some(p / n),
+        _ => None,
+    };
     let _ = writeln!(
         s,
-        "| recovery (error back below 1.5× its pre-fault RMSE for 10 s) | \"quickly suppressed\" | USV 2 {} s, AUV 4 {} s |\n",
+        "| peak over the noise (the larger of the target's own peak in the 50 s before and its unfaulted same-kind peers' peak after; a response above 1.5×) | – | USV 2 {}× ({} runs), AUV 4 {}× ({} runs) |",
+        pm(&f2(&ratio), 1),
+        responded(2),
+        pm(&f4(&ratio), 1),
+        responded(4)
+    );
+    let _ = writeln!(
+        s,
+        "| recovery (from the peak, back inside the noise for 10 s; runs with a response) | \"quickly suppressed\" | USV 2 {} s, AUV 4 {} s |\n",
         pm(&f2(&|f| f.recovery_s), 1),
         pm(&f4(&|f| f.recovery_s), 1)
     );

@@ -27,56 +27,145 @@ struct VehicleTrack {
     last: Option<VehicleRecord>,
 }
 
-/// Per-fault running figures.
+/// How long before and after a fault its response is judged over, s.
+const RESPONSE_WINDOW_S: f64 = 50.0;
+/// How long the error must stay back inside the noise to count as recovered, s.
+const SETTLE_S: f64 = 10.0;
+/// How far past the noise a peak must reach to count as a response. The same 1.5 the recovery
+/// rule used before it had a noise floor; below it, the paper run's AUV bias "response" is the
+/// oscillation every AUV shows.
+const RESPONSE_FACTOR: f64 = 1.5;
+/// How long before the end of the active window b̂ is averaged, s.
+const BHAT_WINDOW_S: f64 = 10.0;
+
+/// Per-fault running figures. The error signal a fault is judged by is the target's, or the
+/// worst follower's for a fault without a target vehicle (a link fault).
 #[derive(Debug, Clone)]
 struct FaultTrack {
     fault: ScheduledFault,
-    peak: Option<f64>,
-    before: (f64, u64),
-    after: (f64, u64),
+    /// Followers of the target's kind that no fault touches within ±50 s of this one: what the
+    /// formation does anyway over the same window.
+    peers: Vec<u32>,
+    /// Peak of the judged signal over [at − 50, at).
+    own_before: Option<f64>,
+    /// Peak of the peers' errors over [at, at + 50].
+    peers_after: Option<f64>,
+    /// The judged signal over [at, at + 60]: the recovery is found once the noise is known.
+    after: Vec<(f64, f64)>,
+    bhat_before: (f64, u64),
+    bhat_active: (f64, u64),
     lambda_after: Option<f64>,
-    baseline: ErrorStats,
-    candidate: Option<f64>,
-    recovered: Option<f64>,
+}
+
+fn max_into(slot: &mut Option<f64>, e: f64) {
+    *slot = Some(slot.map_or(e, |p| p.max(e)));
 }
 
 impl FaultTrack {
-    fn new(fault: ScheduledFault) -> Self {
+    fn new(fault: ScheduledFault, roster: &Roster, schedule: &FaultSchedule) -> Self {
+        let at = fault.at_s;
+        let touched = |id: u32| {
+            schedule.faults.iter().chain([&fault]).any(|g| {
+                g.action.vehicle() == Some(id)
+                    && g.at_s <= at + RESPONSE_WINDOW_S
+                    && g.until_s.is_none_or(|u| u > at - RESPONSE_WINDOW_S)
+            })
+        };
+        let kind = fault
+            .action
+            .vehicle()
+            .and_then(|id| roster.get(id))
+            .map(|m| m.kind);
+        let peers = roster
+            .vehicles()
+            .filter(|m| m.role == Role::Daftc && Some(m.kind) == kind && !touched(m.id))
+            .map(|m| m.id)
+            .collect();
         Self {
             fault,
-            peak: None,
-            before: (0.0, 0),
-            after: (0.0, 0),
+            peers,
+            own_before: None,
+            peers_after: None,
+            after: Vec::new(),
+            bhat_before: (0.0, 0),
+            bhat_active: (0.0, 0),
             lambda_after: None,
-            baseline: ErrorStats::default(),
-            candidate: None,
-            recovered: None,
         }
     }
 
-    /// Feed the error signal the fault is judged by (the target's, or the worst follower's for a
-    /// link fault).
+    /// The end of the window b̂'s shift is read over: the end of the fault, or 50 s after its
+    /// start for a lasting one (the adaptation has settled by then on the paper run).
+    fn bhat_window_end(&self) -> f64 {
+        let f = &self.fault;
+        f.until_s.map_or(f.at_s + RESPONSE_WINDOW_S, |u| {
+            u.min(f.at_s + RESPONSE_WINDOW_S)
+        })
+    }
+
+    fn observe_bhat(&mut self, t: f64, b: f64) {
+        let at = self.fault.at_s;
+        let end = self.bhat_window_end();
+        if t >= at - BHAT_WINDOW_S && t < at {
+            self.bhat_before.0 += b;
+            self.bhat_before.1 += 1;
+        }
+        if t >= (end - BHAT_WINDOW_S).max(at) && t < end {
+            self.bhat_active.0 += b;
+            self.bhat_active.1 += 1;
+        }
+    }
+
     fn observe(&mut self, t: f64, e: f64) {
         let at = self.fault.at_s;
-        if t >= at - 50.0 && t < at {
-            self.baseline.add(e);
+        if t >= at - RESPONSE_WINDOW_S && t < at {
+            max_into(&mut self.own_before, e);
         }
-        if t >= at && t <= at + 50.0 {
-            self.peak = Some(self.peak.map_or(e, |p| p.max(e)));
+        if t >= at && t <= at + RESPONSE_WINDOW_S + SETTLE_S {
+            self.after.push((t, e));
         }
-        if t >= at && self.recovered.is_none() {
-            let Some(base) = self.baseline.rmse() else {
-                return;
-            };
-            if e < 1.5 * base {
-                let start = *self.candidate.get_or_insert(t);
-                if t - start >= 10.0 - 1e-9 {
-                    self.recovered = Some(start - at);
+    }
+
+    fn observe_peer(&mut self, t: f64, e: f64) {
+        let at = self.fault.at_s;
+        if t >= at && t <= at + RESPONSE_WINDOW_S {
+            max_into(&mut self.peers_after, e);
+        }
+    }
+
+    /// The peak over [at, at + 50], when it was, and the noise it is judged against: the larger
+    /// of the signal's own peak before the fault and its peers' peak over the same window.
+    fn response(&self) -> (Option<(f64, f64)>, Option<f64>) {
+        let at = self.fault.at_s;
+        let peak = self
+            .after
+            .iter()
+            .filter(|(t, _)| *t <= at + RESPONSE_WINDOW_S)
+            .fold(None, |best: Option<(f64, f64)>, &(t, e)| match best {
+                Some((_, p)) if p >= e => best,
+                _ => Some((t, e)),
+            });
+        let noise = match (self.own_before, self.peers_after) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        };
+        (peak, noise)
+    }
+
+    /// From the peak on, the first time the signal is back inside the noise and stays there
+    /// for 10 s, minus `at`.
+    fn recovery(&self, peak_t: f64, noise: f64) -> Option<f64> {
+        let mut start: Option<f64> = None;
+        for &(t, e) in self.after.iter().filter(|(t, _)| *t >= peak_t) {
+            if e <= noise {
+                let s = *start.get_or_insert(t);
+                if t - s >= SETTLE_S - 1e-9 {
+                    return Some(s - self.fault.at_s);
                 }
             } else {
-                self.candidate = None;
+                start = None;
             }
         }
+        None
     }
 
     fn metrics(&self, roster: &Roster) -> FaultMetrics {
@@ -99,6 +188,15 @@ impl FaultTrack {
             FaultAction::AgentCrash { .. } | FaultAction::AgentRestart { .. } => (None, None),
         };
         let mean = |(s, n): (f64, u64)| (n > 0).then(|| s / n as f64);
+        let (peak, noise) = self.response();
+        let response = match (peak, noise) {
+            (Some((_, p)), Some(n)) => Some(p > RESPONSE_FACTOR * n),
+            _ => None,
+        };
+        let recovery_s = match (peak, noise, response) {
+            (Some((t, _)), Some(n), Some(true)) => self.recovery(t, n),
+            _ => None,
+        };
         FaultMetrics {
             at_s: f.at_s,
             until_s: f.until_s,
@@ -113,13 +211,15 @@ impl FaultTrack {
                     .to_string()
             }),
             value: kind_value,
-            peak_error_m: self.peak,
-            bhat_shift: match (mean(self.after), mean(self.before)) {
+            peak_error_m: peak.map(|(_, p)| p),
+            noise_m: noise,
+            response,
+            bhat_shift: match (mean(self.bhat_active), mean(self.bhat_before)) {
                 (Some(a), Some(b)) if f.action.actuator().is_some() => Some(a - b),
                 _ => None,
             },
             lambda_hat_after: self.lambda_after.filter(|_| f.action.actuator().is_some()),
-            recovery_s: self.recovered,
+            recovery_s,
         }
     }
 }
@@ -166,8 +266,7 @@ impl Tally {
             faults: schedule
                 .faults
                 .iter()
-                .copied()
-                .map(FaultTrack::new)
+                .map(|&f| FaultTrack::new(f, roster, schedule))
                 .collect(),
             comm: Communication {
                 follower_triggers: 0,
@@ -185,8 +284,9 @@ impl Tally {
 
     /// A fault injected into the running simulation: from now on reported like a scripted one.
     pub(crate) fn add_fault(&mut self, fault: ScheduledFault) {
+        self.faults
+            .push(FaultTrack::new(fault, &self.roster, &self.schedule));
         self.schedule.faults.push(fault);
-        self.faults.push(FaultTrack::new(fault));
     }
 
     /// Every vehicle's last record so far (plant order).
@@ -240,20 +340,16 @@ impl Tally {
             }
             let tel = &rec.telemetry;
             for f in self.faults.iter_mut() {
+                if let Some(e) = *err
+                    && f.peers.contains(&track.id)
+                {
+                    f.observe_peer(t, e);
+                }
                 if f.fault.action.vehicle() != Some(track.id) {
                     continue;
                 }
-                let at = f.fault.at_s;
                 if let Some(ch) = f.fault.action.actuator() {
-                    let b = tel.bhat[ch];
-                    if t >= at - 10.0 && t <= at {
-                        f.before.0 += b;
-                        f.before.1 += 1;
-                    }
-                    if t >= at + 40.0 && t <= at + 50.0 {
-                        f.after.0 += b;
-                        f.after.1 += 1;
-                    }
+                    f.observe_bhat(t, tel.bhat[ch]);
                     if f.fault.active_at(view.k) && tel.kind != TELEMETRY_NONE {
                         f.lambda_after = Some(tel.lambda_hat[ch]);
                     }
@@ -341,5 +437,162 @@ impl Sink for Tally {
         }
         self.errors_and_faults(view);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_engine::Member;
+
+    fn roster() -> Roster {
+        let member = |id: u32, kind: VehicleKind, role: Role| Member {
+            id,
+            name: format!("v{id}"),
+            kind,
+            role,
+            offset_ned_m: Some([0.0; 3]),
+        };
+        Roster {
+            members: vec![
+                member(0, VehicleKind::Usv, Role::Leader),
+                member(1, VehicleKind::Usv, Role::Daftc),
+                member(2, VehicleKind::Usv, Role::Daftc),
+                member(3, VehicleKind::Usv, Role::Daftc),
+                member(4, VehicleKind::Auv, Role::Daftc),
+            ],
+        }
+    }
+
+    fn effectiveness(
+        index: usize,
+        vehicle: u32,
+        at_s: f64,
+        until_s: Option<f64>,
+    ) -> ScheduledFault {
+        ScheduledFault {
+            index,
+            at_s,
+            until_s,
+            start_tick: (at_s * 100.0).round() as u64,
+            end_tick: until_s.map(|u| (u * 100.0).round() as u64),
+            action: FaultAction::Effectiveness {
+                vehicle,
+                actuator: 0,
+                value: 0.5,
+            },
+        }
+    }
+
+    /// Feeds 0.01 s ticks over [0, 400) s: the target's error is `target(t)`, every other
+    /// follower's `others(t)`.
+    fn run(track: &mut FaultTrack, target: impl Fn(f64) -> f64, others: impl Fn(f64) -> f64) {
+        let id = track.fault.action.vehicle().expect("a vehicle fault");
+        for k in 0..40_000u64 {
+            let t = k as f64 * 0.01;
+            track.observe(t, target(t));
+            for peer in track.peers.clone() {
+                assert_ne!(peer, id);
+                track.observe_peer(t, others(t));
+            }
+        }
+    }
+
+    #[test]
+    fn a_peak_above_the_noise_is_a_response_and_recovers_when_back_inside_it() {
+        let schedule = FaultSchedule::default();
+        let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
+        // USVs 1 and 3 are the peers; the AUV is another kind.
+        assert_eq!(track.peers, vec![1, 3]);
+        // 1 mm of noise on the target before the fault, 2 mm on its peers after it; the fault
+        // kicks the error to 10 mm at 301 s, which decays back under 2 mm at 304 s.
+        run(
+            &mut track,
+            |t| match t {
+                t if t < 300.0 => 0.001,
+                t if t < 301.0 => 0.001 + 0.009 * (t - 300.0),
+                t if t < 304.0 => 0.010 - 0.0027 * (t - 301.0) * 1.0,
+                _ => 0.0015,
+            },
+            |_| 0.002,
+        );
+        let m = track.metrics(&roster());
+        assert_eq!(m.noise_m, Some(0.002));
+        assert_eq!(m.response, Some(true));
+        assert!((m.peak_error_m.expect("peak") - 0.010).abs() < 1e-4);
+        // From the peak at 301 s the error falls under 2 mm at 301 + 8/2.7 ≈ 303.96 s, rising
+        // in 0.01 s steps: the first tick at or after it.
+        let r = m.recovery_s.expect("recovered");
+        assert!((r - 3.97).abs() < 0.011, "{r}");
+    }
+
+    #[test]
+    fn a_peak_inside_the_noise_is_no_measurable_response() {
+        let schedule = FaultSchedule::default();
+        let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
+        // The target's own oscillation before the fault reaches 14 mm; after it, 13 mm (the
+        // paper run's AUV bias: the peak is the oscillation every vehicle of its kind shows).
+        run(
+            &mut track,
+            |t| if t < 300.0 { 0.014 } else { 0.013 },
+            |_| 0.012,
+        );
+        let m = track.metrics(&roster());
+        assert_eq!(m.noise_m, Some(0.014));
+        assert_eq!(m.response, Some(false));
+        assert_eq!(m.recovery_s, None, "nothing to recover from");
+        // Just past 1.5× the noise is a response.
+        let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
+        run(
+            &mut track,
+            |t| if t < 300.0 { 0.010 } else { 0.0151 },
+            |_| 0.0,
+        );
+        assert_eq!(track.metrics(&roster()).response, Some(true));
+    }
+
+    #[test]
+    fn peers_leave_out_vehicles_that_another_fault_touches_in_the_window() {
+        let schedule = FaultSchedule {
+            faults: vec![
+                // USV 1 faulted until 240 s: 60 s before, outside the ±50 s window.
+                effectiveness(0, 1, 100.0, Some(240.0)),
+                // USV 3 faulted from 340 s: inside it.
+                effectiveness(1, 3, 340.0, None),
+            ],
+        };
+        let track = FaultTrack::new(effectiveness(2, 2, 300.0, None), &roster(), &schedule);
+        assert_eq!(track.peers, vec![1]);
+    }
+
+    #[test]
+    fn the_bhat_shift_is_read_over_the_faults_active_window() {
+        let schedule = FaultSchedule::default();
+        let mut track = FaultTrack::new(
+            effectiveness(0, 2, 300.0, Some(320.0)),
+            &roster(),
+            &schedule,
+        );
+        for k in 0..40_000u64 {
+            let t = k as f64 * 0.01;
+            // b̂ learns −4 while the fault lasts and unlearns it after (to +100 to make a
+            // window that reached past the end of the fault obvious).
+            let b = match t {
+                t if t < 300.0 => 1.0,
+                t if t < 320.0 => -3.0,
+                _ => 100.0,
+            };
+            track.observe_bhat(t, b);
+        }
+        let m = track.metrics(&roster());
+        assert!((m.bhat_shift.expect("shift") + 4.0).abs() < 1e-9, "{m:?}");
+        // A lasting fault is read over [at + 40, at + 50).
+        let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
+        for k in 0..40_000u64 {
+            let t = k as f64 * 0.01;
+            track.observe_bhat(t, if t < 340.0 { 0.0 } else { 2.0 });
+        }
+        let shift = track.metrics(&roster()).bhat_shift.expect("shift");
+        assert!((shift - 2.0).abs() < 1e-9, "{shift}");
     }
 }

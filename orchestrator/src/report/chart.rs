@@ -329,35 +329,58 @@ where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
 {
+    // Labelled markers get a band of their own above the data (the lines are clipped to
+    // `p.y`), so a fault's label never covers a curve.
+    let labelled = p
+        .vlines
+        .iter()
+        .any(|v| v.label.is_some() && v.x >= p.x.0 && v.x <= p.x.1);
+    let band = if labelled { LABEL_BAND } else { 0.0 };
     if p.log_y {
-        panel_with(area, p, (p.y.0..p.y.1).log_scale())
+        let top = p.y.1 * (p.y.1 / p.y.0).powf(band);
+        panel_with(area, p, (p.y.0, top), (p.y.0..top).log_scale())
     } else {
-        panel_with(area, p, p.y.0..p.y.1)
+        let top = p.y.1 + band * (p.y.1 - p.y.0);
+        panel_with(area, p, (p.y.0, top), p.y.0..top)
     }
 }
 
-fn panel_with<DB, YR>(area: &DrawingArea<DB, Shift>, p: &Panel, y: YR) -> DrawResult
+/// The height of the marker-label band, as a fraction of the data's span: two rows of labels.
+const LABEL_BAND: f64 = 0.2;
+
+fn panel_with<DB, YR>(
+    area: &DrawingArea<DB, Shift>,
+    p: &Panel,
+    axis: (f64, f64),
+    y: YR,
+) -> DrawResult
 where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
     YR: AsRangedCoord<Value = f64>,
     YR::CoordDescType: ValueFormatter<f64>,
 {
-    // A note gets its own line under the x axis: drawn over the plot it would hide data.
-    let (area, note_strip) = match &p.note {
-        Some(_) => {
-            let h = area.dim_in_pixel().1 as i32;
-            let (a, b) = area.split_vertically(h - 22);
-            (a, Some(b))
-        }
-        None => (area.clone(), None),
+    // A note gets its own lines under the x axis (drawn over the plot it would hide data), one
+    // per "; "-separated part so that two notes in a half-width panel do not run off its edge.
+    let parts: Vec<&str> = p
+        .note
+        .as_deref()
+        .map_or_else(Vec::new, |n| n.split("; ").collect());
+    let (area, note_strip) = if parts.is_empty() {
+        (area.clone(), None)
+    } else {
+        let h = area.dim_in_pixel().1 as i32;
+        let (a, b) = area.split_vertically(h - 4 - 18 * parts.len() as i32);
+        (a, Some(b))
     };
-    if let (Some(strip), Some(note)) = (&note_strip, &p.note) {
-        strip.draw(&Text::new(
-            note.clone(),
-            (96, 2),
-            font(TICK_PX - 1).color(&RGBColor(80, 80, 80)),
-        ))?;
+    if let Some(strip) = &note_strip {
+        for (i, part) in parts.iter().enumerate() {
+            strip.draw(&Text::new(
+                (*part).to_string(),
+                (96, 2 + 18 * i as i32),
+                font(TICK_PX - 1).color(&RGBColor(80, 80, 80)),
+            ))?;
+        }
     }
     let mut chart = ChartBuilder::on(&area)
         .caption(p.title, font(TITLE_PX - 2))
@@ -370,7 +393,7 @@ where
         let (s0, s1) = (s0.max(p.x.0), s1.min(p.x.1));
         if s1 > s0 {
             chart.draw_series(std::iter::once(Rectangle::new(
-                [(s0, p.y.0), (s1, p.y.1)],
+                [(s0, axis.0), (s1, axis.1)],
                 RGBColor(250, 246, 228).filled(),
             )))?;
         }
@@ -395,18 +418,19 @@ where
     for (i, v) in inside.enumerate() {
         let style = GREY.stroke_width(1);
         chart.draw_series(std::iter::once(DashedPathElement::new(
-            vec![(v.x, p.y.0), (v.x, p.y.1)],
+            vec![(v.x, axis.0), (v.x, axis.1)],
             6,
             4,
             style,
         )))?;
         if let Some(label) = &v.label {
-            // Alternate rows, so labels of nearby markers do not run into each other.
-            let down = 0.015 + 0.07 * (i % 2) as f64;
+            // Alternate rows of the band, so labels of nearby markers do not run into each
+            // other.
+            let down = 0.01 + 0.45 * (i % 2) as f64;
             let top = if p.log_y {
-                p.y.1 / (p.y.1 / p.y.0).powf(down)
+                axis.1 / (axis.1 / p.y.1).powf(down)
             } else {
-                p.y.1 - down * (p.y.1 - p.y.0)
+                axis.1 - down * (axis.1 - p.y.1)
             };
             // Near the right edge the label goes to the left of its line.
             let right = v.x > p.x.0 + 0.8 * (p.x.1 - p.x.0);

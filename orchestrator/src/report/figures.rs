@@ -373,16 +373,17 @@ where
     let speed = ctx.all_lines(SPEED, |y| y);
     // The first seconds' transients would flatten the tracking; scale to the rest and say so.
     let (y, note) = robust_span(&speed, ctx.t, 0.1, "m/s");
+    let (y, note) = at_least(y, MIN_SPEED_SPAN, "m/s", note);
     let mut p = ctx.panel("speed ‖(u, v, w)‖", "speed (m/s)", y, &speed, &vlines);
     p.note = note;
     panel(&areas[0], &p)?;
 
     let yaw = ctx.all_lines(PSI, |y| y);
     let y = span(yaw.iter().flat_map(|l| l.points.iter().map(|p| p.1)), 0.08);
-    panel(
-        &areas[1],
-        &ctx.panel("yaw ψ (unwrapped)", "ψ (rad)", y, &yaw, &vlines),
-    )?;
+    let (y, note) = at_least(y, MIN_ANGLE_SPAN, "rad", None);
+    let mut p = ctx.panel("yaw ψ (unwrapped)", "ψ (rad)", y, &yaw, &vlines);
+    p.note = note;
+    panel(&areas[1], &p)?;
 
     let pitch: Vec<Line> = ctx
         .vehicles
@@ -391,6 +392,7 @@ where
         .filter_map(|v| ctx.line(v, THETA, &|y| y))
         .collect();
     let (y, note) = robust_span(&pitch, ctx.t, 0.1, "rad");
+    let (y, note) = at_least(y, MIN_ANGLE_SPAN, "rad", note);
     let mut p = ctx.panel("AUV pitch θ", "θ (rad)", y, &pitch, &vlines);
     p.note = if pitch.is_empty() {
         Some("no AUVs in this run".to_string())
@@ -446,6 +448,37 @@ fn robust_span(
         (all, None)
     }
 }
+
+/// Widens `y` to at least `min_width` around its middle, so a quantity that barely moves (a
+/// pitch of 1e-5 rad, a few hundredths of a newton) is not drawn as a violent swing. The note
+/// states the scale and what the values really span; `prev` is a note already attached.
+fn at_least(
+    y: (f64, f64),
+    min_width: f64,
+    unit: &str,
+    prev: Option<String>,
+) -> ((f64, f64), Option<String>) {
+    if y.1 - y.0 >= min_width {
+        return (y, prev);
+    }
+    let mid = 0.5 * (y.0 + y.1);
+    let note = format!(
+        "y axis widened from [{}, {}] to {} {unit}",
+        sig(y.0),
+        sig(y.1),
+        sig(min_width)
+    );
+    (
+        (mid - 0.5 * min_width, mid + 0.5 * min_width),
+        Some(prev.map_or(note.clone(), |p| format!("{p}; {note}"))),
+    )
+}
+
+/// The narrowest axes: an angle over 2° (0.035 rad), a speed over 0.2 m/s, a force or moment
+/// over 10 N or N·m – below those a vehicle is, to the eye, holding still.
+const MIN_ANGLE_SPAN: f64 = 0.035;
+const MIN_SPEED_SPAN: f64 = 0.2;
+const MIN_FORCE_SPAN: f64 = 10.0;
 
 /// Figure 7: formation-error norm of every follower, USVs and AUVs apart (log y), and one zoomed
 /// panel around each fault.
@@ -600,6 +633,7 @@ where
             .collect();
         let unit = force_unit(c);
         let (y, note) = robust_span(&lines, ctx.t, 0.1, unit);
+        let (y, note) = at_least(y, MIN_FORCE_SPAN, unit, note);
         let title = format!("(a) τ_{} ({})", DOF_SUFFIX[c], FULL_CHANNEL[c]);
         let ylab = format!("τ_{} ({unit})", DOF_SUFFIX[c]);
         let mut p = ctx.panel(&title, &ylab, y, &lines, &vlines);
@@ -895,6 +929,7 @@ where
         }
     }
     let (y, note) = robust_span(&bl, ctx.t, 0.1, "");
+    let (y, note) = at_least(y, MIN_FORCE_SPAN, "N or N·m", note);
     let mut p = ctx.panel(
         "(d) compensation estimate b of each faulted channel",
         "b estimate (N or N·m)",

@@ -93,6 +93,13 @@ fn table2(s: &mut String, m: &Metrics) {
              here). Errors are the true position error ‖p<sub>i</sub> − p<sub>0</sub> − \
              h<sub>i</sub>‖.</p>\n",
         );
+        if let Some(why) = crate::summary::not_comparable_because(m) {
+            let _ = writeln!(
+                s,
+                "<p class=partial><b>Not comparable:</b> {}.</p>",
+                escape(&why)
+            );
+        }
     } else {
         s.push_str(
             "<p>Errors are the true position error ‖p<sub>i</sub> − p<sub>0</sub> − \
@@ -262,8 +269,9 @@ fn faults(s: &mut String, m: &Metrics, run: &RunData) {
     let _ = writeln!(
         s,
         "<table><thead><tr><th>at (s)</th><th>until (s)</th><th>target</th><th>kind</th>\
-         <th>channel</th><th>value</th><th>peak error in [at, at+50 s] (m){}</th>\
-         <th>recovery (s)</th><th>b̂ shift</th><th>λ̂ at the end of the fault</th></tr></thead><tbody>",
+         <th>channel</th><th>value</th><th>peak error in 50 s (m){}</th>\
+         <th>response</th><th>recovery (s)</th><th>b̂ shift</th><th>λ̂ at the end</th></tr>\
+         </thead><tbody>",
         if paper { " (paper ≤ 0.19)" } else { "" }
     );
     for f in &m.faults {
@@ -276,10 +284,19 @@ fn faults(s: &mut String, m: &Metrics, run: &RunData) {
             channel,
             value,
             peak_error_m,
+            noise_m,
+            response,
             bhat_shift,
             lambda_hat_after,
             recovery_s,
         } = f;
+        let response = match (response, noise_m, peak_error_m) {
+            (Some(true), Some(n), Some(p)) if *n > 0.0 => format!("{:.1}× the noise", p / n),
+            (Some(false), Some(n), _) => {
+                format!("none measurable (noise {})", metres(Some(*n)))
+            }
+            _ => "–".into(),
+        };
         let who = match (target, link) {
             (Some(id), _) => name(*id),
             (None, Some(l)) => l.clone(),
@@ -288,19 +305,29 @@ fn faults(s: &mut String, m: &Metrics, run: &RunData) {
         let _ = writeln!(
             s,
             "<tr><td>{at_s}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>\
-             <td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+             <td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             num(*until_s, 2),
             escape(&who),
             escape(kind),
             escape(channel.as_deref().unwrap_or("–")),
             value.map_or_else(|| "–".into(), |v| format!("{v}")),
             metres(*peak_error_m),
+            response,
             num(*recovery_s, 2),
             num(*bhat_shift, 3),
             num(*lambda_hat_after, 3),
         );
     }
     s.push_str("</tbody></table>\n");
+    let _ = writeln!(
+        s,
+        "<p class=note>The noise is the larger of the same error's peak over the 50 s before \
+         the fault and the peak, over the 50 s after it, of the followers of the target's kind \
+         that no fault touches then. A response counts when the peak exceeds 1.5× the noise; \
+         the recovery is, from the peak on, the first time the error is back inside the noise \
+         for 10 s. b̂ shift: mean b̂ over the last 10 s of the fault (or of its first 50 s) \
+         minus the 10 s before it.</p>"
+    );
     if paper {
         let _ = writeln!(
             s,
@@ -320,12 +347,13 @@ fn faults(s: &mut String, m: &Metrics, run: &RunData) {
 const STYLE: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:0 auto;max-width:1500px;padding:0 24px 48px;color:#1b1b1b;line-height:1.45}
 h1{margin:24px 0 4px}h2{margin-top:36px;border-bottom:1px solid #ddd;padding-bottom:4px}
 .meta{color:#555;margin:0 0 12px}nav a{margin-right:14px}
-table{border-collapse:collapse;font-size:14px;margin:8px 0}th,td{border:1px solid #d5d5d5;padding:4px 8px;text-align:right;vertical-align:top}
+table{border-collapse:collapse;font-size:14px;margin:8px 0;display:block;max-width:100%;overflow-x:auto}th,td{border:1px solid #d5d5d5;padding:4px 8px;text-align:right;vertical-align:top}
 thead th{background:#f2f2f2}td:nth-child(2),td:nth-child(3){text-align:left}
 .kv th{text-align:left;background:#f7f7f7;font-weight:600}.kv td{text-align:left}
-.paper{background:#eeeeee;color:#444}td.vec{white-space:nowrap;font-size:12px;font-family:ui-monospace,monospace}.note{color:#555;font-size:14px}
+.paper{background:#eeeeee;color:#444}.partial{background:#fff4e5;border-left:4px solid #e8a33d;padding:8px 12px}td.vec{white-space:nowrap;font-size:12px;font-family:ui-monospace,monospace}.note{color:#555;font-size:14px}
 figure{margin:24px 0}figure img{max-width:100%;height:auto;border:1px solid #e3e3e3}figcaption{font-size:14px;color:#333;max-width:1100px}
-pre{background:#f7f7f7;border:1px solid #e3e3e3;padding:12px;white-space:pre-wrap;font-size:13px}";
+pre{background:#f7f7f7;border:1px solid #e3e3e3;padding:12px;white-space:pre-wrap;font-size:13px}
+@media (max-width:900px){body{padding:0 10px 32px}table{font-size:13px}th,td{padding:3px 4px}td.vec{white-space:normal;font-size:11px}}";
 
 /// The whole page.
 pub(super) fn page(run: &RunData, figures: &[Figure]) -> String {
@@ -365,6 +393,26 @@ pub(super) fn page(run: &RunData, figures: &[Figure]) -> String {
         "<nav><a href=#table2>Table 2</a><a href=#comm>Communication</a><a href=#faults>Faults</a>\
          <a href=#figures>Figures</a><a href=#scenario>Scenario</a><a href=#run>Run</a></nav>\n",
     );
+    if !m.complete {
+        let _ = writeln!(
+            s,
+            "<p class=partial><b>Partial run.</b> It stopped at t = {} s of {} s: {}. The tables \
+             and figures cover what was recorded up to there.</p>",
+            m.t_reached_s,
+            m.duration_s,
+            escape(m.stopped.as_deref().unwrap_or("stopped early"))
+        );
+    }
+    for u in &run.unreadable {
+        let _ = writeln!(
+            s,
+            "<p class=partial>Not drawn from: {} (the figures go without it).</p>",
+            escape(u)
+        );
+    }
+    for n in &m.notes {
+        let _ = writeln!(s, "<p class=note>note: {}</p>", escape(n));
+    }
     table2(&mut s, m);
     communication(&mut s, m);
     faults(&mut s, m, run);

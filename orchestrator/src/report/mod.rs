@@ -358,12 +358,14 @@ bhat_X,bhat_Y,bhat_Z,bhat_K,bhat_M,bhat_N";
             channel: Some(channel.into()),
             value: Some(value),
             peak_error_m: Some(0.003),
+            noise_m: Some(0.001),
+            response: Some(true),
             bhat_shift: Some(-5.2),
             lambda_hat_after: Some(0.9),
             recovery_s: Some(2.5),
         };
         let metrics = Metrics {
-            schema: 2,
+            schema: 3,
             complete: true,
             t_reached_s: 800.0,
             stopped: None,
