@@ -78,6 +78,19 @@ enum Command {
         /// Skip the figures and report.html at the end.
         #[arg(long)]
         no_report: bool,
+        /// Serve the run live to Foxglove (its WebSocket protocol) on ADDR, loopback by default;
+        /// give an address as --live=HOST:PORT (port 0: any free port, printed).
+        #[arg(
+            long,
+            value_name = "ADDR",
+            num_args = 0..=1,
+            require_equals = true,
+            default_missing_value = crate::record::live::DEFAULT_ADDR
+        )]
+        live: Option<String>,
+        /// With --live: start the run only once a viewer subscribed to a topic.
+        #[arg(long, requires = "live")]
+        wait_viewer: bool,
     },
     /// Validate a scenario and print its resolved summary.
     Check {
@@ -293,10 +306,22 @@ fn main() -> ExitCode {
             force,
             quiet,
             no_report,
+            live,
+            wait_viewer,
         } => {
             let pace = match Pace::parse(&pace) {
                 Ok(p) => p,
                 Err(e) => return invalid(e),
+            };
+            let live = match live.as_deref().map(str::parse::<std::net::SocketAddr>) {
+                None => None,
+                Some(Ok(a)) => Some(a),
+                Some(Err(e)) => {
+                    return invalid(format!(
+                        "--live={}: not an address HOST:PORT ({e})",
+                        live.unwrap_or_default()
+                    ));
+                }
             };
             let mut sc = match load(scenario.as_ref()) {
                 Ok(s) => s,
@@ -329,6 +354,8 @@ fn main() -> ExitCode {
                 quiet,
                 notes,
                 report: !no_report,
+                live,
+                wait_viewer,
             };
             run_command(req)
         }

@@ -16,6 +16,7 @@ use shoal_processes::{Pace, ProcessError, ProcessOptions};
 
 use crate::live::LiveControl;
 use crate::metrics::{Metrics, Wakeups};
+use crate::record::live::LiveServer;
 use crate::record::{Recorder, RecorderSetup, RecorderThread};
 use crate::scenario::Scenario;
 use crate::summary;
@@ -50,6 +51,10 @@ pub(crate) struct RunRequest {
     pub notes: Vec<String>,
     /// Write the figures and report.html at the end.
     pub report: bool,
+    /// `--live`: serve the run to Foxglove on this address.
+    pub live: Option<std::net::SocketAddr>,
+    /// `--wait-viewer`: start tick 0 once a viewer subscribed.
+    pub wait_viewer: bool,
 }
 
 /// How a run ended, mapped to the exit code by `main`.
@@ -140,9 +145,28 @@ pub(crate) fn execute(
         .with_context(|| format!("{}: writing scenario.resolved.toml", dir.display()))?;
     let plan = crate::plan::build(sc);
     let setup = recorder_setup(&plan);
-    let recorder = Recorder::create(dir, setup)
+    let live = match req.live {
+        Some(addr) => Some(LiveServer::start(addr, &setup.roster)?),
+        None => None,
+    };
+    let mut recorder = Recorder::create(dir, setup)
         .with_context(|| format!("{}: creating the recording", dir.display()))?;
+    let live = live.map(|(server, sink)| {
+        recorder.set_live(sink);
+        out!(
+            "live: {} (Foxglove: Open connection → Foxglove WebSocket; layout docs/foxglove/shoal.layout.json)",
+            server.url()
+        );
+        server
+    });
     let mut recorder = RecorderThread::spawn(recorder).context("starting the recorder")?;
+    let waited = match &live {
+        Some(server) if req.wait_viewer => {
+            out!("live: waiting for a viewer to subscribe");
+            server.wait_for_viewer(stop)
+        }
+        _ => Ok(()),
+    };
 
     let bar = (!req.quiet && std::io::stderr().is_terminal()).then(|| {
         let starting = match req.engine {
@@ -163,6 +187,7 @@ pub(crate) fn execute(
     let mut wakeups = None;
     // The loop's outcome, or how it ended early: (interrupted, error).
     let result: Result<LoopOutcome, (bool, anyhow::Error)> = match req.engine {
+        _ if waited.is_err() => Err((true, anyhow::anyhow!("interrupted"))),
         EngineKind::Inline => match inline::run(&plan, &mut recorder, stop, tick_progress) {
             Ok(mut o) => {
                 o.startup_s = (started.elapsed().as_secs_f64() - o.wall_s).max(0.0);
@@ -202,6 +227,7 @@ pub(crate) fn execute(
         Ok(s) => s,
         Err((interrupted, e)) => {
             let recorder = recorder.close().context("closing the recording")?;
+            stop_live(live, &recorder);
             let t = recorder.t_reached();
             let (exit_code, why) = if interrupted {
                 (
@@ -246,6 +272,7 @@ pub(crate) fn execute(
     let recorder = recorder
         .finish(&outcome.final_states)
         .with_context(|| format!("{}: writing the recording", dir.display()))?;
+    stop_live(live, &recorder);
     let mut metrics = assemble_metrics(&recorder, &plan, sc, run_id, req.engine, &outcome);
     metrics.wakeups = wakeups;
     metrics.notes = req.notes.clone();
@@ -264,6 +291,16 @@ pub(crate) fn execute(
     }
     write_metrics(dir, &metrics)?;
     Ok(RunEnd::Done(Box::new(metrics)))
+}
+
+/// Close the live view's connections once the recorder is done.
+fn stop_live(live: Option<LiveServer>, recorder: &Recorder) {
+    if let Some(server) = live {
+        server.stop();
+        if let Some(n) = recorder.live_frames() {
+            out!("live: {n} frames shown");
+        }
+    }
 }
 
 /// SIGINT or SIGTERM, from the exit code it maps to.

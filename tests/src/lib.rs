@@ -141,6 +141,11 @@ impl Background {
         }
     }
 
+    /// The next line the process prints on stdout, if one comes within `deadline`.
+    pub fn next_line(&self, deadline: Duration) -> Option<String> {
+        self.stdout.recv_timeout(deadline).ok()
+    }
+
     /// Wait for the process to end (at most `deadline`), returning its exit code and stderr.
     pub fn wait(mut self, deadline: Duration) -> (Option<i32>, String, String) {
         let start = Instant::now();
@@ -182,6 +187,16 @@ impl Background {
             .status()
             .is_ok_and(|s| s.success());
         assert!(ok, "kill -{sig} {pid} failed");
+    }
+}
+
+/// A test that fails half-way still stops its `shoal`.
+impl Drop for Background {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
     }
 }
 

@@ -1,23 +1,32 @@
-//! The MCAP recording of a real run, read by the reference Python reader
-//! (`tests/tests/mcap_reader.py`, `pip install mcap`): one pose channel per vehicle, leader
-//! included, and message counts that match the run's CSV files row for row.
-//!
-//! Skips, saying why, when `python3 -c "import mcap"` fails or when the run folder holds no
-//! `.mcap` file. (The MCAP writer's own round trip, through the `mcap` crate and this reader, is
-//! the unit tests of `orchestrator/src/record/mcap.rs`.)
+//! The MCAP recording of a real run, complete and interrupted by SIGINT, read by the reference
+//! Python reader with its protobuf decoder (`tests/tests/mcap_reader.py`, `pip install mcap
+//! mcap-protobuf-support`): every message of every channel decodes, one pose channel per
+//! vehicle, leader included, and message counts that match the run's CSV files row for row.
+//! (The MCAP writer's own round trip, through the `mcap` crate and this reader, is the unit tests
+//! of `orchestrator/src/record/mcap.rs`.)
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use shoal_tests::{describe, repo_path, shoal};
+use shoal_tests::{Background, describe, eventually, metrics, repo_path, shoal};
 
 fn python_has_mcap() -> bool {
     Command::new("python3")
-        .args(["-c", "import mcap"])
+        .args(["-c", "import mcap, mcap_protobuf"])
         .output()
         .is_ok_and(|o| o.status.success())
+}
+
+/// The reader is part of the test command (README, `.ci/run`): without it these tests fail
+/// rather than pass unread.
+fn require_reader() {
+    assert!(
+        python_has_mcap(),
+        "`python3 -c \"import mcap, mcap_protobuf\"` fails: install the independent reader with \
+         `python3 -m pip install mcap mcap-protobuf-support` (the README's test command does)"
+    );
 }
 
 fn find_mcap(dir: &Path) -> Option<PathBuf> {
@@ -28,8 +37,8 @@ fn find_mcap(dir: &Path) -> Option<PathBuf> {
 }
 
 /// What the recording must hold, from the run's CSVs: a pose per trajectory row of every node
-/// (and a state message per vehicle row, one `/tf` per recorded instant), an event message per
-/// events.csv row on its kind's topic.
+/// (and a state message per vehicle row, one `/tf` and one `/scene` per recorded instant), an
+/// event message per events.csv row on its kind's topic.
 fn expected_counts(dir: &Path) -> serde_json::Value {
     let traj = std::fs::read_to_string(dir.join("trajectory.csv")).expect("trajectory.csv");
     let mut messages: BTreeMap<String, u64> = BTreeMap::new();
@@ -49,6 +58,7 @@ fn expected_counts(dir: &Path) -> serde_json::Value {
         }
     }
     messages.insert("/tf".into(), instants.len() as u64);
+    messages.insert("/scene".into(), instants.len() as u64);
     for topic in [
         "/events/trigger",
         "/events/delivery",
@@ -78,15 +88,24 @@ fn expected_counts(dir: &Path) -> serde_json::Value {
     serde_json::json!({ "vehicles": ids, "messages": messages, "exact_topics": true })
 }
 
+/// Check the recording in `dir` against its CSVs with the Python reader.
+fn read_back(dir: &Path, tmp: &Path) {
+    let recording = find_mcap(dir).unwrap_or_else(|| panic!("{} holds no .mcap", dir.display()));
+    let expected = tmp.join("expected.json");
+    std::fs::write(&expected, expected_counts(dir).to_string()).expect("expected.json");
+    let script = repo_path("tests/tests/mcap_reader.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(&recording)
+        .arg(&expected)
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e}", script.display()));
+    assert!(out.status.success(), "{}", describe(&out));
+}
+
 #[test]
 fn a_run_recording_reads_back_with_the_python_mcap_reader() {
-    // The reader is part of the test command (README, `.ci/run`): without it this test fails
-    // rather than passes unread.
-    assert!(
-        python_has_mcap(),
-        "`python3 -c \"import mcap\"` fails: install the independent reader with \
-         `python3 -m pip install mcap` (the README's test command does)"
-    );
+    require_reader();
     let tmp = tempfile::tempdir().expect("temp dir");
     let dir = tmp.path().join("run");
     let out = shoal(
@@ -103,15 +122,36 @@ fn a_run_recording_reads_back_with_the_python_mcap_reader() {
         Duration::from_secs(60),
     );
     assert!(out.status.success(), "{}", describe(&out));
-    let recording = find_mcap(&dir).unwrap_or_else(|| panic!("{} holds no .mcap", dir.display()));
-    let expected = tmp.path().join("expected.json");
-    std::fs::write(&expected, expected_counts(&dir).to_string()).expect("expected.json");
-    let script = repo_path("tests/tests/mcap_reader.py");
-    let out = Command::new("python3")
-        .arg(&script)
-        .arg(&recording)
-        .arg(&expected)
-        .output()
-        .unwrap_or_else(|e| panic!("{}: {e}", script.display()));
-    assert!(out.status.success(), "{}", describe(&out));
+    read_back(&dir, tmp.path());
+}
+
+/// A run stopped by SIGINT half-way leaves a closed recording (summary and footer) that holds
+/// exactly what its CSVs hold.
+#[test]
+fn an_interrupted_recording_reads_back_with_the_python_mcap_reader() {
+    require_reader();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("run");
+    let run = Background::start(&[
+        "run",
+        "--engine",
+        "inline",
+        "--quiet",
+        "--no-report",
+        "--out",
+        dir.to_str().expect("path"),
+    ]);
+    // Well under way: the trajectory's first megabyte is on disk (of ~17 for the 800 s run).
+    let csv = dir.join("trajectory.csv");
+    assert!(
+        eventually(Duration::from_secs(120), || {
+            std::fs::metadata(&csv).is_ok_and(|m| m.len() >= 1 << 20)
+        }),
+        "the run wrote no trajectory"
+    );
+    run.signal(2);
+    let (code, stderr, _) = run.wait(Duration::from_secs(60));
+    assert_eq!(code, Some(130), "SIGINT exits 130: {stderr}");
+    assert_eq!(metrics(&dir)["complete"], false);
+    read_back(&dir, tmp.path());
 }

@@ -4,13 +4,17 @@
 //! every vehicle's true formation error, the tick's complete event list (faults, triggers, the
 //! channel's events) in a fixed order – and hands that one [`TickView`] to each sink: the
 //! [`TraceDigest`](digest::TraceDigest), the [`Tally`](tally::Tally) of the metrics, the
-//! [`Csv`](csv::Csv) files and the MCAP writer. The whole recorder runs on its own thread
-//! ([`RecorderThread`]); the MCAP writer, as costly as the rest, on one more, both through the
-//! one [`Threaded`](threaded::Threaded) wrapper.
+//! [`Csv`](csv::Csv) files, the MCAP writer and, with `--live`, the
+//! [`LiveSink`](live::LiveSink) of Foxglove's WebSocket server. The whole recorder runs on its own
+//! thread ([`RecorderThread`]); the MCAP writer, as costly as the rest, on one more, both through
+//! the one [`Threaded`](threaded::Threaded) wrapper. What Foxglove is shown, in a recording or
+//! live, is built in one place ([`scene`]).
 
 mod csv;
 mod digest;
+pub(crate) mod live;
 pub(crate) mod mcap;
+pub(crate) mod scene;
 mod tally;
 mod threaded;
 
@@ -91,6 +95,8 @@ pub(crate) struct Recorder {
     /// None for a metrics-only recorder (sweeps).
     csv: Option<csv::Csv>,
     mcap: Option<Threaded<McapRecorder>>,
+    /// The live view (`--live`).
+    live: Option<live::LiveSink>,
     /// Scratch for the tick being recorded.
     events: Vec<Event>,
     errors: Vec<Option<f64>>,
@@ -136,6 +142,7 @@ impl Recorder {
             digest: digest::TraceDigest::default(),
             csv: None,
             mcap: None,
+            live: None,
             events: Vec::with_capacity(256),
             errors: vec![None; vehicles.len()],
             recorded: 0,
@@ -144,6 +151,16 @@ impl Recorder {
             vehicles,
             setup,
         }
+    }
+
+    /// Show the run live as well (`--live`).
+    pub(crate) fn set_live(&mut self, sink: live::LiveSink) {
+        self.live = Some(sink);
+    }
+
+    /// Frames the live view showed (None without `--live`).
+    pub(crate) fn live_frames(&self) -> Option<u64> {
+        self.live.as_ref().map(live::LiveSink::frames)
     }
 
     /// A fault injected into the running simulation (its start tick is still ahead of the
@@ -317,6 +334,10 @@ impl Recorder {
             self.csv = None;
             self.sink_failed(e);
         }
+        // The live view never fails the run (it cannot: a viewer's trouble stays in its queue).
+        if let Some(l) = self.live.as_mut() {
+            let _ = l.tick(&view);
+        }
         Ok(())
     }
 
@@ -467,8 +488,14 @@ pub(crate) struct RecorderThread {
 impl RecorderThread {
     /// Start `recorder` on its thread.
     pub(crate) fn spawn(recorder: Recorder) -> io::Result<Self> {
+        // A live view needs the ticks while they are fresh: a batch is handed over after at most
+        // a few milliseconds even when it is not full (at `--pace realtime` 128 ticks are 1.28 s).
+        let max_delay = recorder
+            .live
+            .is_some()
+            .then(|| std::time::Duration::from_secs_f64(0.5 / live::LIVE_HZ));
         let failure = recorder.failure.clone();
-        Threaded::spawn(recorder, "recorder", BATCH_TICKS, 64)
+        Threaded::spawn_with_delay(recorder, "recorder", BATCH_TICKS, 64, max_delay)
             .map(|thread| Self { thread, failure })
     }
 

@@ -5,6 +5,7 @@
 
 use std::io;
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Sender, bounded};
 
@@ -34,16 +35,32 @@ pub(crate) struct Threaded<W: Worker> {
     batch_len: usize,
     handle: Option<JoinHandle<io::Result<W::Output>>>,
     name: &'static str,
+    /// Hand a batch over once its first item waited this long, full or not.
+    max_delay: Option<Duration>,
+    /// When the batch's first item came.
+    batch_started: Option<Instant>,
 }
 
 impl<W: Worker> Threaded<W> {
     /// Start `worker` on a thread called `name`; items are handed over `batch_len` at a time,
     /// at most `queue` batches ahead of the worker.
     pub(crate) fn spawn(
+        worker: W,
+        name: &'static str,
+        batch_len: usize,
+        queue: usize,
+    ) -> io::Result<Self> {
+        Self::spawn_with_delay(worker, name, batch_len, queue, None)
+    }
+
+    /// [`spawn`](Self::spawn), and with `max_delay` a batch is also handed over (at the next
+    /// push) once its first item waited that long.
+    pub(crate) fn spawn_with_delay(
         mut worker: W,
         name: &'static str,
         batch_len: usize,
         queue: usize,
+        max_delay: Option<Duration>,
     ) -> io::Result<Self> {
         let (tx, rx) = bounded::<Message<W::Item>>(queue);
         let handle = std::thread::Builder::new().name(name.into()).spawn(
@@ -69,6 +86,8 @@ impl<W: Worker> Threaded<W> {
             batch_len: batch_len.max(1),
             handle: Some(handle),
             name,
+            max_delay,
+            batch_started: None,
         })
     }
 
@@ -93,6 +112,7 @@ impl<W: Worker> Threaded<W> {
         if self.batch.is_empty() {
             return Ok(());
         }
+        self.batch_started = None;
         let full = std::mem::replace(&mut self.batch, Vec::with_capacity(self.batch_len));
         self.send(Message::Items(full))
     }
@@ -100,7 +120,14 @@ impl<W: Worker> Threaded<W> {
     /// Queue one item.
     pub(crate) fn push(&mut self, item: W::Item) -> io::Result<()> {
         self.batch.push(item);
-        if self.batch.len() >= self.batch_len {
+        let due = match self.max_delay {
+            None => false,
+            Some(d) => {
+                let now = Instant::now();
+                now.duration_since(*self.batch_started.get_or_insert(now)) >= d
+            }
+        };
+        if due || self.batch.len() >= self.batch_len {
             self.send_batch()?;
         }
         Ok(())
@@ -169,5 +196,51 @@ mod tests {
             .or_else(|| bad.flush().err())
             .expect("the worker's failure surfaces");
         assert!(err.to_string().contains("negative: -4"), "{err}");
+    }
+
+    /// With a delay, a batch far from full still reaches the worker: a push after the delay
+    /// hands it over.
+    #[test]
+    fn a_delayed_batch_is_handed_over_before_it_is_full() {
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicI64, Ordering};
+
+        struct Seen(Arc<AtomicI64>);
+        impl Worker for Seen {
+            type Item = i64;
+            type Output = ();
+            fn item(&mut self, x: i64) -> io::Result<()> {
+                self.0.fetch_add(x, Ordering::SeqCst);
+                Ok(())
+            }
+            fn flush(&mut self) -> io::Result<()> {
+                Ok(())
+            }
+            fn finish(self) -> io::Result<()> {
+                Ok(())
+            }
+        }
+        let seen = Arc::new(AtomicI64::new(0));
+        let mut t = Threaded::spawn_with_delay(
+            Seen(seen.clone()),
+            "seen",
+            1000,
+            4,
+            Some(Duration::from_millis(1)),
+        )
+        .expect("spawn");
+        t.push(1).expect("push");
+        std::thread::sleep(Duration::from_millis(5));
+        t.push(2).expect("push");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while seen.load(Ordering::SeqCst) != 3 && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert_eq!(
+            seen.load(Ordering::SeqCst),
+            3,
+            "both items reached the worker"
+        );
+        t.finish().expect("finish");
     }
 }
