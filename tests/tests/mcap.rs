@@ -125,33 +125,35 @@ fn a_run_recording_reads_back_with_the_python_mcap_reader() {
     read_back(&dir, tmp.path());
 }
 
-/// A run stopped by SIGINT half-way leaves a closed recording (summary and footer) that holds
-/// exactly what its CSVs hold.
+/// A run stopped by SIGINT or SIGTERM half-way leaves a closed recording (summary and footer)
+/// that holds exactly what its CSVs hold.
 #[test]
 fn an_interrupted_recording_reads_back_with_the_python_mcap_reader() {
     require_reader();
-    let tmp = tempfile::tempdir().expect("temp dir");
-    let dir = tmp.path().join("run");
-    let run = Background::start(&[
-        "run",
-        "--engine",
-        "inline",
-        "--quiet",
-        "--no-report",
-        "--out",
-        dir.to_str().expect("path"),
-    ]);
-    // Well under way: the trajectory's first megabyte is on disk (of ~17 for the 800 s run).
-    let csv = dir.join("trajectory.csv");
-    assert!(
-        eventually(Duration::from_secs(120), || {
-            std::fs::metadata(&csv).is_ok_and(|m| m.len() >= 1 << 20)
-        }),
-        "the run wrote no trajectory"
-    );
-    run.signal(2);
-    let (code, stderr, _) = run.wait(Duration::from_secs(60));
-    assert_eq!(code, Some(130), "SIGINT exits 130: {stderr}");
-    assert_eq!(metrics(&dir)["complete"], false);
-    read_back(&dir, tmp.path());
+    for (signal, code) in [(2, 130), (15, 143)] {
+        let tmp = tempfile::tempdir().expect("temp dir");
+        let dir = tmp.path().join("run");
+        let run = Background::start(&[
+            "run",
+            "--engine",
+            "inline",
+            "--quiet",
+            "--no-report",
+            "--out",
+            dir.to_str().expect("path"),
+        ]);
+        // Well under way: the trajectory's first megabyte is on disk (of ~17 for the 800 s run).
+        let csv = dir.join("trajectory.csv");
+        assert!(
+            eventually(Duration::from_secs(120), || {
+                std::fs::metadata(&csv).is_ok_and(|m| m.len() >= 1 << 20)
+            }),
+            "the run wrote no trajectory"
+        );
+        run.signal(signal);
+        let (got, stderr, _) = run.wait(Duration::from_secs(60));
+        assert_eq!(got, Some(code), "signal {signal} exits {code}: {stderr}");
+        assert_eq!(metrics(&dir)["complete"], false);
+        read_back(&dir, tmp.path());
+    }
 }
