@@ -97,8 +97,8 @@ enum Command {
         /// Scenario TOML file.
         scenario: PathBuf,
     },
-    /// Benchmarks: the communication path, the lockstep, the channel. Prints a table, or one JSON
-    /// document with --json.
+    /// Benchmarks: the communication path, the lockstep, the channel, the live view. Prints a
+    /// table, or one JSON document with --json.
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
@@ -222,6 +222,19 @@ enum BenchWhat {
         /// A short run (< 60 s) for tests.
         #[arg(long)]
         quick: bool,
+    },
+    /// Ticks/s of the paper run with a stalled Foxglove viewer attached (`--live`) against the
+    /// same run without a live view, on both engines.
+    Live {
+        /// One JSON document instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// A short run (< 30 s) for tests: the first 100 s, inline engine, one repeat.
+        #[arg(long)]
+        quick: bool,
+        /// Runs per row (default 3; 1 with --quick).
+        #[arg(long, value_name = "N")]
+        repeats: Option<usize>,
     },
 }
 
@@ -520,6 +533,20 @@ fn bench_command(what: BenchWhat) -> ExitCode {
                 ..Default::default()
             };
             bench_outcome(bench::channel::run_until(&opts, &stop), &stop, |r| {
+                Ok(if json { r.to_json() + "\n" } else { r.table() })
+            })
+        }
+        BenchWhat::Live {
+            json,
+            quick,
+            repeats,
+        } => {
+            let opts = bench::live::LiveOpts {
+                quick,
+                repeats,
+                progress: !json && std::io::stderr().is_terminal(),
+            };
+            bench_outcome(bench::live::run_until(&opts, &stop), &stop, |r| {
                 Ok(if json { r.to_json() + "\n" } else { r.table() })
             })
         }

@@ -477,3 +477,57 @@ fn a_stalled_viewer_leaves_the_trace_unchanged_and_the_run_finishes() {
         shown * channels
     );
 }
+
+/// `shoal bench live --quick --json`: one document with the run without a viewer and the run
+/// with a stalled one, the same trace in both, the ratio of their speeds reported (printed here,
+/// never asserted: the machine is shared).
+#[test]
+fn the_live_bench_reports_the_speed_with_a_stalled_viewer() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out = shoal(
+        &["bench", "live", "--quick", "--json"],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", describe(&out));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("stdout is not ONE JSON document: {e}\n{}", describe(&out)));
+    assert_eq!(doc["bench"], "live");
+    let rows = doc["results"].as_array().expect("results");
+    let row = |viewer: &str| {
+        rows.iter()
+            .find(|r| r["engine"] == "inline" && r["viewer"] == viewer)
+            .unwrap_or_else(|| panic!("no inline {viewer} row: {doc}"))
+    };
+    let (none, stalled) = (row("none"), row("stalled"));
+    for r in [none, stalled] {
+        assert_eq!(r["same_trace"], true, "{r}");
+        assert!(r["ticks_per_s"].as_f64().is_some_and(|v| v > 0.0), "{r}");
+    }
+    assert_eq!(none["trace_digest"], stalled["trace_digest"]);
+    assert_eq!(none["frames_shown"], 0, "{none}");
+    assert!(
+        stalled["frames_shown"].as_u64().is_some_and(|n| n > 0),
+        "{stalled}"
+    );
+    assert!(
+        stalled["viewer_channels"].as_u64().is_some_and(|n| n > 2),
+        "the viewer subscribed to the channels: {stalled}"
+    );
+    let ratio = stalled["ratio_to_none"].as_f64().expect("ratio");
+    assert!(ratio.is_finite() && ratio > 0.0, "{stalled}");
+    let check = doc["checks"]
+        .as_array()
+        .expect("checks")
+        .iter()
+        .find(|c| {
+            c["name"]
+                .as_str()
+                .is_some_and(|n| n.contains("stalled viewer / without"))
+        })
+        .unwrap_or_else(|| panic!("no speed check: {doc}"));
+    assert_eq!(check["limit"], 0.9);
+    eprintln!(
+        "bench live --quick: {:.0} ticks/s with a stalled viewer, {:.0} without: {ratio:.3} (goal ≥ 0.9)",
+        stalled["ticks_per_s"], none["ticks_per_s"]
+    );
+}

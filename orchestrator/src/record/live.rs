@@ -97,6 +97,16 @@ impl LiveServer {
         ))
     }
 
+    /// The address it listens on (the port chosen, for port 0).
+    pub(crate) fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Whether a viewer subscribed to a channel yet.
+    pub(crate) fn has_subscriber(&self) -> bool {
+        self.subscribed.load(Ordering::Acquire)
+    }
+
     /// What a viewer connects to.
     pub(crate) fn url(&self) -> String {
         format!("ws://{}", self.addr)
@@ -104,7 +114,7 @@ impl LiveServer {
 
     /// Hold the run until a viewer subscribed to a channel (or a signal stops it).
     pub(crate) fn wait_for_viewer(&self, stop: &Stop) -> Result<(), Interrupted> {
-        while !self.subscribed.load(Ordering::Acquire) {
+        while !self.has_subscriber() {
             stop.check()?;
             std::thread::sleep(Duration::from_millis(10));
         }

@@ -266,9 +266,17 @@ impl McapRecorder {
             .compression_threads(0)
             // Level 1: about twice level 3's speed for a file 10–20 % larger.
             .compression_level(1);
-        let sdk = |err| McapError::Sdk {
-            path: path.to_path_buf(),
-            err,
+        // An I/O failure under the SDK (the header is written at once) says it best in the OS's
+        // words, as in `sdk_err`.
+        let sdk = |err| match error.lock().ok().and_then(|e| e.clone()) {
+            Some(msg) => McapError::Write {
+                path: path.to_path_buf(),
+                msg,
+            },
+            None => McapError::Sdk {
+                path: path.to_path_buf(),
+                err,
+            },
         };
         let writer = ctx
             .mcap_writer_with_options(options)
@@ -704,19 +712,24 @@ mod tests {
     }
 
     /// A full disk under the SDK's writer (whose `log` returns nothing) still surfaces, in the
-    /// OS's words, on the next item.
+    /// OS's words, at creation or on the next item.
     #[test]
     fn a_write_error_under_the_sdk_comes_back() {
         // Linux always has /dev/full; a machine without it fails here rather than skips.
         assert!(Path::new("/dev/full").exists(), "no /dev/full");
-        let mut rec = McapRecorder::create(Path::new("/dev/full"), &roster(), 0.01)
-            .unwrap_or_else(|e| panic!("{e}"));
-        let records = [record(1, 3, 0), record(2, 6, 0), record(3, 6, 0)];
-        let err = (0..100_000u64)
-            .find_map(|k| rec.poses(k, &[0.0; 6], &records).err())
-            .or_else(|| rec.flush().err())
-            .map(|e| e.to_string())
-            .unwrap_or_default();
+        // The header and the metadata may already fail (when the writer flushes them), or the
+        // first chunk does.
+        let err = match McapRecorder::create(Path::new("/dev/full"), &roster(), 0.01) {
+            Err(e) => e.to_string(),
+            Ok(mut rec) => {
+                let records = [record(1, 3, 0), record(2, 6, 0), record(3, 6, 0)];
+                (0..100_000u64)
+                    .find_map(|k| rec.poses(k, &[0.0; 6], &records).err())
+                    .or_else(|| rec.flush().err())
+                    .map(|e| e.to_string())
+                    .unwrap_or_default()
+            }
+        };
         assert!(err.contains("No space left on device"), "{err}");
     }
 

@@ -9,6 +9,7 @@ pub(crate) use shoal_processes::ipc::monotonic_ns;
 
 pub(crate) mod channel;
 pub(crate) mod comm;
+pub(crate) mod live;
 pub(crate) mod lockstep;
 pub(crate) mod plots;
 pub(crate) mod swarm;
@@ -21,7 +22,7 @@ pub(crate) use crate::hardware::Hardware;
 /// The JSON document of one `shoal bench <name> --json` run.
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct BenchDoc<R: Serialize, S: Serialize = serde_json::Value> {
-    /// `"comm"`, `"lockstep"`, `"channel"`.
+    /// `"comm"`, `"lockstep"`, `"channel"`, `"live"`.
     pub bench: String,
     pub hardware: Hardware,
     /// How the bench was run (budgets, options, method), bench-specific.
