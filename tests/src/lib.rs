@@ -30,7 +30,53 @@ pub fn shoal_bin() -> PathBuf {
         "{} is missing: build it first (cargo build --release)",
         bin.display()
     );
+    // `cargo test` does not rebuild another package's binary: a test run after an edit without
+    // the build would test yesterday's program and pass or fail for the wrong reason.
+    static FRESH: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    if let Err(e) = FRESH.get_or_init(|| fresh(&bin)) {
+        panic!("{e}");
+    }
     bin
+}
+
+/// `Err` when a source file of the program is newer than `bin`.
+fn fresh(bin: &Path) -> Result<(), String> {
+    let mtime = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let built = mtime(bin).ok_or_else(|| format!("{}: cannot read its time", bin.display()))?;
+    let root = workspace_root();
+    let mut stack: Vec<PathBuf> = [
+        "protocol",
+        "channel",
+        "plant",
+        "agents",
+        "engine",
+        "processes",
+        "orchestrator",
+    ]
+    .iter()
+    .map(|c| root.join(c))
+    .collect();
+    stack.push(root.join("Cargo.lock"));
+    while let Some(p) = stack.pop() {
+        if p.is_dir() {
+            if let Ok(entries) = std::fs::read_dir(&p) {
+                stack.extend(entries.filter_map(|e| e.ok()).map(|e| e.path()));
+            }
+            continue;
+        }
+        let source = p
+            .extension()
+            .is_some_and(|x| x == "rs" || x == "toml" || x == "lock");
+        if source && mtime(&p).is_some_and(|t| t > built) {
+            return Err(format!(
+                "{} is older than {}: run `cargo build --release` before the tests (the \
+                 README's test command does)",
+                bin.display(),
+                p.display()
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A path inside the repository.
