@@ -104,8 +104,34 @@ pub struct Waiter {
     counts: WakeCounts,
 }
 
-/// Polls between two clock reads while spinning (a clock read costs about as much as a poll).
+/// Polls between two clock reads in the spin phase of `Hybrid` (its budget is a few µs).
 const SPIN_POLLS_PER_CHECK: u32 = 8;
+
+/// Polls between two clock reads in `Spin` mode, and before the first: a clock read is not free
+/// (`shoal bench comm` measures it as `clock_read_ns`: tens of ns on a vDSO clock, hundreds where
+/// the hypervisor traps `rdtsc`), and a message that arrives during one waits for it to end, so
+/// a busy-waiting receiver reads the clock only to notice its deadline.
+const SPIN_POLLS_PER_CLOCK: u32 = 256;
+
+/// When a wait gives up.
+#[derive(Debug, Clone, Copy)]
+enum Until {
+    /// At this instant.
+    At(Instant),
+    /// This long after the wait's first clock read.
+    After(Duration),
+}
+
+impl Until {
+    fn deadline(self, start: Instant) -> Instant {
+        match self {
+            Until::At(d) => d,
+            Until::After(t) => start
+                .checked_add(t)
+                .unwrap_or_else(|| start + Duration::from_secs(1 << 30)),
+        }
+    }
+}
 
 impl Waiter {
     /// A waiter with `strategy`, blocking at most 50 ms per `block` call.
@@ -139,6 +165,28 @@ impl Waiter {
     pub fn wait<T, E>(
         &mut self,
         deadline: Instant,
+        poll: impl FnMut() -> Result<Option<T>, E>,
+        block: impl FnMut(Duration) -> Result<Option<T>, E>,
+    ) -> Result<T, WaitError<E>> {
+        self.wait_until(Until::At(deadline), poll, block)
+    }
+
+    /// [`Waiter::wait`] with a timeout instead of a deadline, counted from the wait's first clock
+    /// read: a wait whose first poll finds the item reads no clock (and neither does the caller,
+    /// who computes no deadline), and a `Spin` wait reads none before its first
+    /// `SPIN_POLLS_PER_CLOCK` polls (256), so the timeout may start that many polls late.
+    pub fn wait_for<T, E>(
+        &mut self,
+        timeout: Duration,
+        poll: impl FnMut() -> Result<Option<T>, E>,
+        block: impl FnMut(Duration) -> Result<Option<T>, E>,
+    ) -> Result<T, WaitError<E>> {
+        self.wait_until(Until::After(timeout), poll, block)
+    }
+
+    fn wait_until<T, E>(
+        &mut self,
+        until: Until,
         mut poll: impl FnMut() -> Result<Option<T>, E>,
         block: impl FnMut(Duration) -> Result<Option<T>, E>,
     ) -> Result<T, WaitError<E>> {
@@ -146,11 +194,10 @@ impl Waiter {
             self.counts.spin += 1;
             return Ok(v);
         }
-        let start = Instant::now();
-        let timeout = |now: Instant| WaitError::Timeout(now.saturating_duration_since(start));
-        match self.strategy {
-            WaitStrategy::Spin => loop {
-                for _ in 0..SPIN_POLLS_PER_CHECK {
+        if self.strategy == WaitStrategy::Spin {
+            let mut start = None;
+            loop {
+                for _ in 0..SPIN_POLLS_PER_CLOCK {
                     if let Some(v) = poll().map_err(WaitError::Source)? {
                         self.counts.spin += 1;
                         return Ok(v);
@@ -158,10 +205,16 @@ impl Waiter {
                     std::hint::spin_loop();
                 }
                 let now = Instant::now();
-                if now >= deadline {
-                    return Err(timeout(now));
+                let start = *start.get_or_insert(now);
+                if now >= until.deadline(start) {
+                    return Err(WaitError::Timeout(now.saturating_duration_since(start)));
                 }
-            },
+            }
+        }
+        let start = Instant::now();
+        let deadline = until.deadline(start);
+        let timeout = |now: Instant| WaitError::Timeout(now.saturating_duration_since(start));
+        match self.strategy {
             WaitStrategy::Hybrid { spin, yield_for } => {
                 let spin_end = start + spin;
                 let yield_end = spin_end + yield_for;
@@ -192,7 +245,9 @@ impl Waiter {
                 }
                 self.block_phase(start, deadline, poll, block)
             }
-            WaitStrategy::Blocking => self.block_phase(start, deadline, poll, block),
+            WaitStrategy::Spin | WaitStrategy::Blocking => {
+                self.block_phase(start, deadline, poll, block)
+            }
         }
     }
 
@@ -291,6 +346,39 @@ mod tests {
                 },
             );
             assert!(matches!(r, Err(WaitError::Timeout(_))), "{s:?}");
+        }
+    }
+
+    #[test]
+    fn wait_for_times_out_and_finds_late_items() {
+        for s in [
+            WaitStrategy::Spin,
+            WaitStrategy::HYBRID_DEFAULT,
+            WaitStrategy::Blocking,
+        ] {
+            let mut w = Waiter::new(s).with_max_block(Duration::from_millis(2));
+            let t = Instant::now();
+            let r: Result<(), _> = w.wait_for(
+                Duration::from_millis(20),
+                || Ok::<_, ()>(None),
+                |d| {
+                    std::thread::sleep(d);
+                    Ok(None)
+                },
+            );
+            assert!(matches!(r, Err(WaitError::Timeout(_))), "{s:?}");
+            assert!(t.elapsed() >= Duration::from_millis(20), "{s:?}");
+            // An item after more polls than a spin takes between two clock reads.
+            let polls = Cell::new(0u32);
+            let r = w.wait_for(
+                Duration::from_secs(5),
+                || {
+                    polls.set(polls.get() + 1);
+                    Ok::<_, ()>((polls.get() > 1000).then_some(9))
+                },
+                |_| Ok(None),
+            );
+            assert_eq!(r.unwrap(), 9, "{s:?}");
         }
     }
 
