@@ -54,7 +54,22 @@ fn quick_json_has_every_transport_and_leaves_no_shm_files() {
     let mut seen = BTreeSet::new();
     let mut touches = BTreeSet::new();
     let mut types = BTreeSet::new();
+    let mut pingpongs = BTreeSet::new();
     for r in results {
+        if text(r, "metric") == "pingpong" {
+            // iceoryx2's own method: busy-wait round trips, total / N / 2.
+            assert_eq!(text(r, "wait"), "spin", "{r}");
+            assert_eq!(text(r, "placement"), "unpinned", "no --pin: {r}");
+            assert!(num(r, "latency_ns") > 0.0, "{r}");
+            assert!(num(r, "iterations") >= 100.0, "{r}");
+            assert!(r.get("gb_per_s").is_none(), "untouched: no GB/s: {r}");
+            pingpongs.insert((
+                text(r, "transport").to_string(),
+                text(r, "ends").to_string(),
+                num(r, "payload_bytes") as u64,
+            ));
+            continue;
+        }
         let transport = text(r, "transport");
         assert!(["iceoryx2", "uds", "crossbeam"].contains(&transport), "{r}");
         let wait = text(r, "wait");
@@ -69,7 +84,17 @@ fn quick_json_has_every_transport_and_leaves_no_shm_files() {
         assert!(num(r, "payload_bytes") >= 64.0, "{r}");
         assert!(num(r, "iterations") >= 1.0, "{r}");
         assert!(num(r, "msgs_per_s") > 0.0, "{r}");
-        assert!(num(r, "gb_per_s") > 0.0, "{r}");
+        // GB/s only where the sender wrote every byte; otherwise the row says what moved.
+        if touch {
+            assert_eq!(text(r, "data"), "written", "{r}");
+            assert!(num(r, "gb_per_s") > 0.0, "{r}");
+        } else {
+            assert!(r.get("gb_per_s").is_none(), "untouched: no GB/s: {r}");
+            assert!(
+                ["zero-copy", "kernel copy"].contains(&text(r, "data")),
+                "{r}"
+            );
+        }
         assert_ordered(r, r, "one-hop");
         assert_ordered(r, &r["round_trip"], "round trip");
         seen.insert((transport.to_string(), wait.to_string()));
@@ -104,9 +129,24 @@ fn quick_json_has_every_transport_and_leaves_no_shm_files() {
             "no iceoryx2 row of {bytes} bytes"
         );
     }
+    for t in ["iceoryx2", "uds"] {
+        for ends in ["threads", "processes"] {
+            for b in [64, 1 << 20] {
+                assert!(
+                    pingpongs.contains(&(t.to_string(), ends.to_string(), b)),
+                    "missing pingpong {t} {ends} {b}; have {pingpongs:?}"
+                );
+            }
+        }
+    }
+    assert!(
+        pingpongs.contains(&("crossbeam".to_string(), "threads".to_string(), 64)),
+        "{pingpongs:?}"
+    );
+    assert!(num(&doc["settings"], "clock_read_ns") > 0.0);
     // The claims are reported (whether they hold on a noisy machine is not asserted here).
     assert!(
-        doc["checks"].as_array().is_some_and(|c| c.len() == 2),
+        doc["checks"].as_array().is_some_and(|c| c.len() == 4),
         "{}",
         doc["checks"]
     );

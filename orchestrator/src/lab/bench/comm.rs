@@ -7,16 +7,24 @@
 //! * The initiator (this process, or a thread for crossbeam) starts the other end per case: a
 //!   child process re-executing the current binary as `<exe> bench-peer comm key=value…` (see
 //!   [`peer_main`]). Each case has its own services / socket and its own child.
-//! * **Latency**: ping-pong, one message in flight. Every frame starts with a [`Header`] carrying
-//!   CLOCK_MONOTONIC timestamps (shared by all processes on Linux), stamped by the writer *before*
-//!   it loans and fills the buffer and by the reader right after the frame is visible. The
-//!   reported `p50_us`… are **one-hop** latencies from these timestamps, both directions pooled
-//!   (`metric: "one_hop"`); `round_trip` is the ping-pong time measured in the initiator with
-//!   `Instant`.
-//! * **Throughput**: the initiator streams batches of [`BATCH`] frames, the peer answers each batch
-//!   with one small ack; `msgs_per_s` counts the streamed frames, `gb_per_s = msgs_per_s ×
-//!   payload_bytes`. With `touch: false` nothing but the header is written, so for the zero-copy
-//!   transports this is a rate of handing over buffers, not of moving bytes.
+//! * **Latency**: ping-pong, one message in flight. Every frame starts with a 32-byte [`Header`]
+//!   carrying CLOCK_MONOTONIC timestamps (shared by all processes on Linux), stamped by the
+//!   writer *before* it loans and fills the buffer and by the reader as soon as receive returns
+//!   the frame. The reported `p50_us`… are **one-hop** latencies from these timestamps, both
+//!   directions pooled (`metric: "one_hop"`); `round_trip` runs from the ping's stamp to the
+//!   pong's arrival stamp. A hop thus pays what a Shoal message pays (loan, header write, send,
+//!   receive, release) plus one clock read (`clock_read_ns` in the settings); nothing else in
+//!   the timed loop reads a clock or records (the histograms are filled after it).
+//! * **pingpong** (`metric: "pingpong"`, [`pingpong`]): iceoryx2's own benchmark method –
+//!   busy-wait A → B → A for N round trips, total / N / 2, the next sample loaned while waiting,
+//!   no clock in the loop – for iceoryx2, the Unix socket and crossbeam, between two threads of
+//!   this process (like upstream's `benchmark-publish-subscribe`) and between two processes (like
+//!   the one-hop rows), so each can be held against upstream's figure and against the one-hop.
+//! * **Throughput**: the initiator streams batches of [`BATCH`] frames and waits for the peer's
+//!   ack of each batch before the next (at most [`BATCH`] frames in flight); `msgs_per_s` counts
+//!   the streamed frames. `gb_per_s = msgs_per_s × payload_bytes` only where the sender wrote
+//!   every byte (`touch`); otherwise `data` says what moved: `zero-copy` (buffers handed over,
+//!   only the header written) or `kernel copy` (uds: the kernel copied bytes nobody wrote).
 //! * `touch: true`: the writer writes every payload byte of each frame (a memset; typed messages
 //!   are built field by field); readers read only the header, except UDS, whose reader necessarily
 //!   receives every byte through the kernel.
@@ -43,6 +51,7 @@
 //! start.
 
 mod ends;
+mod pingpong;
 
 use std::io::Read;
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -59,9 +68,14 @@ use serde::Serialize;
 use shoal_engine::{Interrupted, Stop};
 
 use super::affinity::{self, AffinityGuard};
-use super::{BenchDoc, Check, Percentiles, human_bytes, ns_histogram};
+use super::lockstep::{Load, LoadMeter};
+use super::{BenchDoc, Check, Percentiles, human_bytes, monotonic_ns, ns_histogram};
 use ends::*;
 pub(crate) use ends::{DeliveryFrame, Frame, Header, StateFrame};
+use pingpong::{
+    IcePing, PingBudget, PingMeasured, UdsPing, follow_process, ice_services, in_threads,
+    lead_process, xping_pair,
+};
 use shoal_processes::wait::{WaitStrategy, WakeCounts};
 
 /// Frames per throughput batch, and the subscriber buffer / channel capacity that holds them.
@@ -106,7 +120,7 @@ impl Default for CommOpts {
 }
 
 /// The JSON document of `shoal bench comm --json`.
-pub(crate) type BenchReport = BenchDoc<CommResult, CommSettings>;
+pub(crate) type BenchReport = BenchDoc<CommRow, CommSettings>;
 
 /// How the run was made (the `settings` of the document).
 #[derive(Debug, Clone, Serialize)]
@@ -125,12 +139,48 @@ pub(crate) struct CommSettings {
     pub wait_deadline_s: f64,
     /// CPUs used by `--pin` (first two of this process's affinity mask).
     pub cpus: Vec<usize>,
+    /// What one CLOCK_MONOTONIC read costs on this machine (ns; the median of 15 batches of
+    /// 20 000 back-to-back reads, at the start of the run). A one-hop latency contains about one.
+    pub clock_read_ns: f64,
+    /// `pingpong` rows: at most this many round trips per case (upstream's `-i`) ...
+    pub pingpong_max_iterations: u64,
+    /// ... and as many as fit in this time after calibration.
+    pub pingpong_budget_s: f64,
     pub latency_metric: String,
+    pub pingpong_metric: String,
     pub throughput_metric: String,
+    /// Frames in flight at most while streaming.
+    pub throughput_window: usize,
+    pub throughput_backpressure: String,
+    /// What else ran on the machine meanwhile.
+    pub load: Load,
     pub elapsed_s: f64,
 }
 
-/// One measured case.
+/// One row of `results`: a one-hop case or a `pingpong` case (`metric` tells which).
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub(crate) enum CommRow {
+    OneHop(CommResult),
+    Pingpong(PingpongResult),
+}
+
+impl CommRow {
+    fn one_hop(&self) -> Option<&CommResult> {
+        match self {
+            CommRow::OneHop(r) => Some(r),
+            CommRow::Pingpong(_) => None,
+        }
+    }
+    fn pingpong(&self) -> Option<&PingpongResult> {
+        match self {
+            CommRow::Pingpong(r) => Some(r),
+            CommRow::OneHop(_) => None,
+        }
+    }
+}
+
+/// One measured one-hop case.
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct CommResult {
     /// `iceoryx2`, `uds`, `crossbeam`.
@@ -141,8 +191,10 @@ pub(crate) struct CommResult {
     pub placement: String,
     /// `[initiator, peer]` CPUs when pinned.
     pub cpus: Option<[usize; 2]>,
+    /// `processes` (iceoryx2, uds) or `threads` (crossbeam).
+    pub ends: String,
     pub touch: bool,
-    /// Bytes per frame (for typed messages: the message plus the 48-byte bench header).
+    /// Bytes per frame (for typed messages: the message plus the 32-byte bench header).
     pub payload_bytes: usize,
     /// `bytes`, `VehicleState`, `Delivery`.
     pub message_type: String,
@@ -150,20 +202,50 @@ pub(crate) struct CommResult {
     pub metric: String,
     #[serde(flatten)]
     pub one_hop: Percentiles,
-    /// Ping-pong round trip timed in the initiator with `Instant`.
+    /// The same ping-pongs from the ping's `t_send` to the pong's arrival, in the initiator.
     pub round_trip: Percentiles,
     /// Measured round trips (after warm-up).
     pub iterations: u64,
     /// Fraction of those round trips in which both ends ran on the same CPU (observed with
-    /// `sched_getcpu`; tells where an `unpinned` case actually ran).
+    /// `sched_getcpu` when unpinned; tells where an `unpinned` case actually ran).
     pub same_cpu_fraction: f64,
-    /// Streaming throughput, frames per second (one direction).
+    /// What the streamed frames' bytes cost: `written` (touch: every byte written by the
+    /// sender), `zero-copy` (iceoryx2, crossbeam untouched: buffers handed over, only the
+    /// header written), `kernel copy` (uds untouched: the kernel copies bytes nobody wrote).
+    pub data: String,
+    /// Streaming throughput, frames per second (one direction; window and backpressure in the
+    /// settings).
     pub msgs_per_s: f64,
-    /// `msgs_per_s × payload_bytes / 1e9`.
-    pub gb_per_s: f64,
+    /// `msgs_per_s × payload_bytes / 1e9`, only where the bytes were written (`data: written`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gb_per_s: Option<f64>,
     pub throughput_msgs: u64,
     /// Where the initiator's waits ended during the latency phase (`hybrid` only).
     pub wake: Option<WakeCounts>,
+}
+
+/// One measured `pingpong` case: upstream's method (see `comm/pingpong.rs`).
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct PingpongResult {
+    pub transport: String,
+    /// Always `spin`: both sides busy-wait (uds: poll the non-blocking socket).
+    pub wait: String,
+    /// `cross-core` or `unpinned`.
+    pub placement: String,
+    pub cpus: Option<[usize; 2]>,
+    /// `threads` (two threads of one process, like upstream's benchmark) or `processes`.
+    pub ends: String,
+    pub touch: bool,
+    pub payload_bytes: usize,
+    pub message_type: String,
+    /// `pingpong`.
+    pub metric: String,
+    /// Round trips A → B → A of the timed run (after calibration runs).
+    pub iterations: u64,
+    /// Their total time, s.
+    pub total_s: f64,
+    /// total / iterations / 2, ns (upstream's "Latency").
+    pub latency_ns: f64,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -272,6 +354,52 @@ impl Case {
     }
 }
 
+/// Where the two ends of a case run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ends {
+    /// Two threads of this process.
+    Threads,
+    /// This process and a peer process.
+    Processes,
+}
+
+impl Ends {
+    fn name(self) -> &'static str {
+        match self {
+            Ends::Threads => "threads",
+            Ends::Processes => "processes",
+        }
+    }
+    /// Where a one-hop case of `t` runs (crossbeam has no cross-process form).
+    fn of(t: Transport) -> Self {
+        match t {
+            Transport::Crossbeam => Ends::Threads,
+            _ => Ends::Processes,
+        }
+    }
+}
+
+/// A `pingpong` case: untouched byte payloads, both sides busy-waiting.
+#[derive(Debug, Clone, Copy)]
+struct PingCase {
+    transport: Transport,
+    ends: Ends,
+    placement: Placement,
+    size: usize,
+}
+
+impl PingCase {
+    fn label(&self) -> String {
+        format!(
+            "pingpong {} {} {} {}",
+            self.transport.name(),
+            self.ends.name(),
+            self.placement.name(),
+            human_bytes(self.size)
+        )
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Budget {
     warmup: Duration,
@@ -303,13 +431,66 @@ impl Budget {
     }
 }
 
-fn case_list(opts: &CommOpts, cpus: &[usize]) -> (Vec<Case>, Vec<String>) {
-    let mut notes = Vec::new();
-    let sizes: &[usize] = if opts.quick {
+fn sizes(quick: bool) -> &'static [usize] {
+    if quick {
         &[64, 1 << 20]
     } else {
         &[64, 1 << 10, 64 << 10, 1 << 20]
+    }
+}
+
+fn ping_budget(quick: bool) -> PingBudget {
+    if quick {
+        PingBudget {
+            max: 100_000,
+            time: Duration::from_millis(100),
+        }
+    } else {
+        PingBudget {
+            max: 1_000_000,
+            time: Duration::from_millis(1500),
+        }
+    }
+}
+
+/// The `pingpong` cases: every transport between two threads, iceoryx2 and uds also between two
+/// processes, each size; cross-core with `--pin` (busy-waiting sides on one CPU would measure the
+/// scheduler's time slice: see the same-core spin rows), unpinned otherwise.
+fn ping_case_list(opts: &CommOpts, cpus: &[usize]) -> (Vec<PingCase>, Vec<String>) {
+    let mut notes = Vec::new();
+    let placement = if !opts.pin {
+        Placement::Unpinned
+    } else if cpus.len() >= 2 {
+        Placement::CrossCore(cpus[0], cpus[1])
+    } else {
+        notes.push(
+            "--pin with fewer than two usable CPUs: no pingpong rows (both sides busy-wait)".into(),
+        );
+        return (Vec::new(), notes);
     };
+    let mut cases = Vec::new();
+    for (transport, ends) in [
+        (Transport::Iceoryx2, Ends::Threads),
+        (Transport::Iceoryx2, Ends::Processes),
+        (Transport::Crossbeam, Ends::Threads),
+        (Transport::Uds, Ends::Threads),
+        (Transport::Uds, Ends::Processes),
+    ] {
+        for &size in sizes(opts.quick) {
+            cases.push(PingCase {
+                transport,
+                ends,
+                placement,
+                size,
+            });
+        }
+    }
+    (cases, notes)
+}
+
+fn case_list(opts: &CommOpts, cpus: &[usize]) -> (Vec<Case>, Vec<String>) {
+    let mut notes = Vec::new();
+    let sizes = sizes(opts.quick);
     let mut payloads = Vec::new();
     for &n in sizes {
         payloads.push((Payload::Bytes(n), false));
@@ -365,20 +546,18 @@ fn case_list(opts: &CommOpts, cpus: &[usize]) -> (Vec<Case>, Vec<String>) {
 // ---------------------------------------------------------------------------------------------
 // The protocol
 
-/// The peer's loop: say READY, answer pings, ack batches, stop on STOP.
-fn serve(end: &mut dyn End, idle: Duration) -> Result<()> {
+/// The peer's loop: say READY, answer pings, ack batches, stop on STOP. `cpu`: the CPU this
+/// thread is pinned to (`None`: unpinned, asked with `sched_getcpu` on every ping).
+fn serve(end: &mut dyn End, idle: Duration, cpu: Option<u16>) -> Result<()> {
     end.send(header(READY, 0), false)?;
     let mut count = 0u64;
     loop {
-        let (h, t) = end
-            .recv(Instant::now() + idle)
-            .context("waiting for the initiator")?;
+        let (h, t) = end.recv(idle).context("waiting for the initiator")?;
         match h.kind {
             PING => {
                 let mut p = header(PONG, h.seq);
-                p.echo_send = h.t_send;
-                p.echo_recv = t;
-                p.cpu = current_cpu();
+                p.fwd_ns = t.saturating_sub(h.t_send);
+                p.cpu = cpu.unwrap_or_else(current_cpu);
                 end.send(p, true)?;
             }
             BATCH_FRAME => count += 1,
@@ -564,17 +743,19 @@ struct Measured {
     tput_secs: f64,
 }
 
-/// Receive with [`WAIT_DEADLINE`], checking every [`WATCH_SLICE`] of silence whether the peer is
-/// still alive (a dead peer is reported within about one slice, not after the whole deadline).
+/// Receive within [`WAIT_DEADLINE`], checking every [`WATCH_SLICE`] of silence whether the peer
+/// is still alive (a dead peer is reported within about one slice, not after the whole
+/// deadline). A frame that is there, or arrives within the first slice, costs no clock read.
 fn recv_watched(end: &mut dyn End, peer: &mut PeerSide) -> Result<(Header, u64)> {
-    let until = Instant::now() + WAIT_DEADLINE;
+    let mut waited = Duration::ZERO;
     loop {
-        let slice_end = (Instant::now() + WATCH_SLICE).min(until);
-        match end.recv(slice_end) {
-            Err(e) if e.is::<Silent>() && Instant::now() < until => peer.check()?,
+        match end.recv(WATCH_SLICE) {
             Err(e) if e.is::<Silent>() => {
                 peer.check()?;
-                return Err(Silent(WAIT_DEADLINE).into());
+                waited += WATCH_SLICE;
+                if waited >= WAIT_DEADLINE {
+                    return Err(Silent(WAIT_DEADLINE).into());
+                }
             }
             r => return r,
         }
@@ -584,41 +765,50 @@ fn recv_watched(end: &mut dyn End, peer: &mut PeerSide) -> Result<(Header, u64)>
 /// How often a silent wait checks the peer's liveness.
 const WATCH_SLICE: Duration = Duration::from_millis(100);
 
-/// One ping-pong.
+/// One ping-pong, from the two frames' own stamps (no clock read of its own).
+#[derive(Debug, Clone, Copy)]
 struct Trip {
+    /// The ping's `t_send` (before its loan) to the pong's arrival, in the initiator.
     rtt: u64,
     fwd: u64,
     back: u64,
+    /// When the pong arrived (CLOCK_MONOTONIC ns).
+    t_recv: u64,
     /// Both ends were on the same CPU (the peer when it saw the ping, we when we saw the pong).
     same_cpu: bool,
 }
 
-fn ping(end: &mut dyn End, peer: &mut PeerSide, seq: u64) -> Result<Trip> {
-    let t0 = Instant::now();
-    end.send(header(PING, seq), true)?;
+fn ping(end: &mut dyn End, peer: &mut PeerSide, seq: u64, cpu: Option<u16>) -> Result<Trip> {
+    let t_send = end.send(header(PING, seq), true)?;
     let (h, t_recv) = recv_watched(end, peer)?;
-    let rtt = t0.elapsed().as_nanos() as u64;
     ensure!(
         h.kind == PONG && h.seq == seq,
         "expected pong {seq}, got kind {} seq {} (lost or reordered frame)",
         h.kind,
         h.seq
     );
-    let fwd = h.echo_recv.saturating_sub(h.echo_send);
-    let back = t_recv.saturating_sub(h.t_send);
     Ok(Trip {
-        rtt: rtt.max(1),
-        fwd: fwd.max(1),
-        back: back.max(1),
-        same_cpu: h.cpu == current_cpu(),
+        rtt: t_recv.saturating_sub(t_send).max(1),
+        fwd: h.fwd_ns.max(1),
+        back: t_recv.saturating_sub(h.t_send).max(1),
+        t_recv,
+        same_cpu: h.cpu == cpu.unwrap_or_else(current_cpu),
     })
 }
 
-fn measure(end: &mut dyn End, peer: &mut PeerSide, b: &Budget, stop: &Stop) -> Result<Measured> {
+/// The latency phase, the throughput phase and STOP, over one end. `cpu`: the CPU this thread is
+/// pinned to (`None`: unpinned).
+fn measure(
+    end: &mut dyn End,
+    peer: &mut PeerSide,
+    b: &Budget,
+    stop: &Stop,
+    cpu: Option<u16>,
+) -> Result<Measured> {
     // READY, checking the peer while it starts.
     let start = Instant::now();
     loop {
-        match end.recv(Instant::now() + Duration::from_millis(20)) {
+        match end.recv(Duration::from_millis(20)) {
             Ok((h, _)) => {
                 ensure!(h.kind == READY, "expected READY, got frame kind {}", h.kind);
                 break;
@@ -638,29 +828,36 @@ fn measure(end: &mut dyn End, peer: &mut PeerSide, b: &Budget, stop: &Stop) -> R
     let mut seq = 0u64;
     let t = Instant::now();
     while seq < b.warmup_max && (seq < 3 || t.elapsed() < b.warmup) {
-        ping(end, peer, seq)?;
+        ping(end, peer, seq, cpu)?;
         seq += 1;
     }
     end.take_wake();
 
-    let mut hop = ns_histogram();
-    let mut rtt = ns_histogram();
-    let mut iterations = 0u64;
-    let mut same_cpu = 0u64;
-    let t = Instant::now();
-    while iterations < b.latency_max && (iterations < 5 || t.elapsed() < b.latency) {
-        let trip = ping(end, peer, seq)?;
-        rtt.saturating_record(trip.rtt);
-        hop.saturating_record(trip.fwd);
-        hop.saturating_record(trip.back);
-        same_cpu += u64::from(trip.same_cpu);
+    // The timed loop only sends, receives and stores: the end of the budget is judged from the
+    // pongs' arrival stamps, and the histograms are filled afterwards.
+    let mut trips: Vec<Trip> = Vec::with_capacity(b.latency_max as usize);
+    let until = monotonic_ns().saturating_add(b.latency.as_nanos() as u64);
+    while (trips.len() as u64) < b.latency_max {
+        let trip = ping(end, peer, seq, cpu)?;
+        trips.push(trip);
         seq += 1;
-        iterations += 1;
-        if iterations.is_multiple_of(1024) && stop.requested() {
+        if trips.len() >= 5 && trip.t_recv >= until {
+            break;
+        }
+        if trips.len().is_multiple_of(1024) && stop.requested() {
             return Err(Interrupted.into());
         }
     }
     let wake = end.take_wake();
+    let mut hop = ns_histogram();
+    let mut rtt = ns_histogram();
+    let mut same_cpu = 0u64;
+    for t in &trips {
+        rtt.saturating_record(t.rtt);
+        hop.saturating_record(t.fwd);
+        hop.saturating_record(t.back);
+        same_cpu += u64::from(t.same_cpu);
+    }
 
     let mut tput_msgs = 0u64;
     let t = Instant::now();
@@ -694,7 +891,7 @@ fn measure(end: &mut dyn End, peer: &mut PeerSide, b: &Budget, stop: &Stop) -> R
     Ok(Measured {
         hop,
         rtt,
-        iterations,
+        iterations: trips.len() as u64,
         same_cpu,
         wake,
         tput_msgs,
@@ -712,6 +909,7 @@ struct Ctx<'a> {
     root: String,
     node: Node<ipc::Service>,
     budget: Budget,
+    ping_budget: PingBudget,
     next_id: usize,
     stop: &'a Stop,
 }
@@ -769,29 +967,7 @@ impl Ctx<'_> {
                 )
             }
             Transport::Uds => {
-                let path = format!("{}c{id}.sock", self.root);
-                let listener =
-                    UnixListener::bind(&path).with_context(|| format!("binding {path}"))?;
-                listener.set_nonblocking(true)?;
-                let args = self.peer_args(case, id, &[format!("socket={path}")]);
-                let mut proc = PeerProcess::spawn(&self.exe, &args)?;
-                let t = Instant::now();
-                let stream = loop {
-                    match listener.accept() {
-                        Ok((s, _)) => break s,
-                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                            proc.check()?;
-                            ensure!(
-                                t.elapsed() < STARTUP_DEADLINE,
-                                "the peer did not connect to {path} within {STARTUP_DEADLINE:?}"
-                            );
-                            std::thread::sleep(Duration::from_millis(1));
-                        }
-                        Err(e) => return Err(e).context("accepting the peer's connection"),
-                    }
-                };
-                drop(listener);
-                let _ = std::fs::remove_file(&path);
+                let (stream, proc) = self.uds_peer(case, id, &[])?;
                 (
                     Box::new(UdsEnd::new(stream, case.payload, case.touch)?),
                     PeerSide::Process(proc),
@@ -819,7 +995,7 @@ impl Ctx<'_> {
                         if let Some(c) = peer_cpu {
                             affinity::pin_current_thread(c).context("pinning the peer thread")?;
                         }
-                        serve(b.as_mut(), PEER_IDLE)
+                        serve(b.as_mut(), PEER_IDLE, peer_cpu.map(cpu_id))
                     })
                     .context("starting the peer thread")?;
                 (a, PeerSide::Thread(Some(h)))
@@ -829,8 +1005,9 @@ impl Ctx<'_> {
         if let Some([mine, _]) = cpus {
             affinity::pin_current_thread(mine).with_context(|| format!("pinning to CPU {mine}"))?;
         }
-        let m =
-            measure(end.as_mut(), &mut peer, &self.budget, self.stop).map_err(|e| peer.explain(e));
+        let my_cpu = cpus.map(|[mine, _]| cpu_id(mine));
+        let m = measure(end.as_mut(), &mut peer, &self.budget, self.stop, my_cpu)
+            .map_err(|e| peer.explain(e));
         let m = match m {
             Ok(m) => m,
             Err(e) => {
@@ -843,6 +1020,124 @@ impl Ctx<'_> {
         drop(end);
         Ok(m)
     }
+
+    /// A socket in the run's root, a peer process started with `socket=<it>`, and the peer's
+    /// connection.
+    fn uds_peer(
+        &self,
+        case: &Case,
+        id: usize,
+        extra: &[String],
+    ) -> Result<(UnixStream, PeerProcess)> {
+        let path = format!("{}c{id}.sock", self.root);
+        let listener = UnixListener::bind(&path).with_context(|| format!("binding {path}"))?;
+        listener.set_nonblocking(true)?;
+        let mut args = vec![format!("socket={path}")];
+        args.extend(extra.iter().cloned());
+        let args = self.peer_args(case, id, &args);
+        let mut proc = PeerProcess::spawn(&self.exe, &args)?;
+        let t = Instant::now();
+        let stream = loop {
+            match listener.accept() {
+                Ok((s, _)) => break s,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    proc.check()?;
+                    ensure!(
+                        t.elapsed() < STARTUP_DEADLINE,
+                        "the peer did not connect to {path} within {STARTUP_DEADLINE:?}"
+                    );
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Err(e) => return Err(e).context("accepting the peer's connection"),
+            }
+        };
+        drop(listener);
+        let _ = std::fs::remove_file(&path);
+        Ok((stream, proc))
+    }
+
+    /// One `pingpong` case (see `pingpong.rs`): between two threads of this process or between
+    /// this process and a peer process.
+    fn run_pingpong(&mut self, pc: &PingCase) -> Result<PingMeasured> {
+        let id = self.next_id;
+        self.next_id += 1;
+        let base = format!("shoal-bench/c{id}");
+        let size = pc.size;
+        let cpus = pc.placement.cpus();
+        let _affinity = AffinityGuard::save();
+        if let Some([mine, _]) = cpus {
+            affinity::pin_current_thread(mine).with_context(|| format!("pinning to CPU {mine}"))?;
+        }
+        let peer_cpu = cpus.map(|c| c[1]);
+        let budget = self.ping_budget;
+        // The peer process's arguments: those of a one-hop case of the same transport and
+        // placement, plus `mode=pingpong`.
+        let as_case = Case {
+            transport: pc.transport,
+            wait: WaitStrategy::Spin,
+            placement: pc.placement,
+            payload: Payload::Bytes(size),
+            touch: false,
+        };
+        let mode = ["mode=pingpong".to_string()];
+        match (pc.transport, pc.ends) {
+            (Transport::Iceoryx2, ends) => {
+                let (a2b, b2a) = ice_services(&self.node, &base, true)?;
+                let mut a = IcePing::new(&a2b, &b2a, size)?;
+                match ends {
+                    Ends::Threads => {
+                        let (a2b, b2a) = (&a2b, &b2a);
+                        in_threads(
+                            &mut a,
+                            move || IcePing::new(b2a, a2b, size),
+                            peer_cpu,
+                            budget,
+                        )
+                    }
+                    Ends::Processes => {
+                        let args = self.peer_args(&as_case, id, &mode);
+                        let mut proc = PeerProcess::spawn(&self.exe, &args)?;
+                        let m = lead_process(&mut a, budget, || proc.check(), STARTUP_DEADLINE)
+                            .map_err(|e| match proc.check() {
+                                Err(pe) => e.context(format!("{pe:#}")),
+                                Ok(()) => e,
+                            })?;
+                        proc.finish()?;
+                        Ok(m)
+                    }
+                }
+            }
+            (Transport::Uds, Ends::Threads) => {
+                let (x, y) = UnixStream::pair().context("a unix socket pair")?;
+                let mut a = UdsPing::new(x, size)?;
+                in_threads(&mut a, move || UdsPing::new(y, size), peer_cpu, budget)
+            }
+            (Transport::Uds, Ends::Processes) => {
+                let (stream, mut proc) = self.uds_peer(&as_case, id, &mode)?;
+                let mut a = UdsPing::new(stream, size)?;
+                let m = lead_process(&mut a, budget, || proc.check(), STARTUP_DEADLINE).map_err(
+                    |e| match proc.check() {
+                        Err(pe) => e.context(format!("{pe:#}")),
+                        Ok(()) => e,
+                    },
+                )?;
+                proc.finish()?;
+                Ok(m)
+            }
+            (Transport::Crossbeam, Ends::Threads) => {
+                let (mut a, b) = xping_pair(size);
+                in_threads(&mut a, move || Ok(b), peer_cpu, budget)
+            }
+            (Transport::Crossbeam, Ends::Processes) => {
+                bail!("crossbeam channels do not cross processes")
+            }
+        }
+    }
+}
+
+/// A CPU number as the bench header carries it.
+fn cpu_id(c: usize) -> u16 {
+    u16::try_from(c).unwrap_or(u16::MAX)
 }
 
 /// Removes every /dev/shm entry starting with the prefix when dropped.
@@ -931,7 +1226,9 @@ fn ice_node(cfg: &Config, name: &str) -> Result<Node<ipc::Service>> {
 /// once `stop` is set.
 pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
     let started = Instant::now();
+    let meter = LoadMeter::start();
     set_log_level(LogLevel::Error);
+    let clock_read_ns = clock_read_cost_ns();
     let prefix = format!("{PREFIX_STEM}{}_", std::process::id());
     let root = format!("{SHM}/{prefix}root/");
     let mut notes = Vec::new();
@@ -953,7 +1250,10 @@ pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
     let cpus = affinity::allowed_cpus();
     let (cases, case_notes) = case_list(opts, &cpus);
     notes.extend(case_notes);
+    let (ping_cases, ping_notes) = ping_case_list(opts, &cpus);
+    notes.extend(ping_notes);
     let budget = Budget::for_opts(opts.quick);
+    let ping_budget = ping_budget(opts.quick);
     let mut ctx = Ctx {
         opts,
         exe,
@@ -961,10 +1261,12 @@ pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
         root: root.clone(),
         node: ice_node(&cfg, "shoal-bench")?,
         budget,
+        ping_budget,
         next_id: 0,
         stop,
     };
-    let mut results = Vec::with_capacity(cases.len());
+    let total = cases.len() + ping_cases.len();
+    let mut results = Vec::with_capacity(total);
     for (i, case) in cases.iter().enumerate() {
         if stop.requested() {
             return Err(Interrupted.into());
@@ -975,16 +1277,34 @@ pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
         let r = to_result(case, &m);
         if opts.progress {
             eprintln!(
-                "[{:>3}/{}] {:<52} one-hop p50 {:>9.2} µs  rtt p50 {:>9.2} µs  {:>11.0} msg/s",
+                "[{:>3}/{total}] {:<52} one-hop p50 {:>9.2} µs  rtt p50 {:>9.2} µs  {:>11.0} msg/s",
                 i + 1,
-                cases.len(),
                 case.label(),
                 r.one_hop.p50_us,
                 r.round_trip.p50_us,
                 r.msgs_per_s
             );
         }
-        results.push(r);
+        results.push(CommRow::OneHop(r));
+    }
+    for (i, pc) in ping_cases.iter().enumerate() {
+        if stop.requested() {
+            return Err(Interrupted.into());
+        }
+        let m = ctx
+            .run_pingpong(pc)
+            .with_context(|| format!("bench comm: {}", pc.label()))?;
+        let r = to_ping_result(pc, &m);
+        if opts.progress {
+            eprintln!(
+                "[{:>3}/{total}] {:<52} latency {:>9.1} ns  ({} round trips)",
+                cases.len() + i + 1,
+                pc.label(),
+                r.latency_ns,
+                r.iterations
+            );
+        }
+        results.push(CommRow::Pingpong(r));
     }
     drop(ctx);
     drop(guard);
@@ -1012,21 +1332,61 @@ pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
         throughput_s: budget.throughput.as_secs_f64(),
         wait_deadline_s: WAIT_DEADLINE.as_secs_f64(),
         cpus: cpus.iter().take(2).copied().collect(),
-        latency_metric: "p50_us..max_us: one-hop latency from CLOCK_MONOTONIC timestamps written \
-                         in the frame (writer: before loan/fill; reader: when the frame is visible), \
-                         both directions of a ping-pong pooled; round_trip: the ping-pong timed in \
-                         the initiator with Instant"
+        clock_read_ns,
+        pingpong_max_iterations: ping_budget.max,
+        pingpong_budget_s: ping_budget.time.as_secs_f64(),
+        latency_metric: "p50_us..max_us: one-hop latency from CLOCK_MONOTONIC timestamps, both \
+                         directions of a ping-pong pooled: the writer stamps t_send before it loans \
+                         and fills the frame (what a Shoal message pays: loan, write, send), the \
+                         reader stamps the arrival as soon as receive returns the frame, before it \
+                         reads the header; round_trip: the ping's t_send to the pong's arrival in \
+                         the initiator. Nothing else in the loop reads a clock; the histograms are \
+                         filled after it"
+            .into(),
+        pingpong_metric: "latency_ns = total / iterations / 2 of a busy-wait A -> B -> A loop, \
+                          iceoryx2's own benchmark method (benchmark-publish-subscribe): payloads \
+                          never written or read, the next message loaned while waiting, the clock \
+                          read only before the first send and after the last answer"
             .into(),
         throughput_metric: format!(
             "msgs_per_s: one-way streaming in batches of {BATCH} frames, one small ack per batch; \
-             gb_per_s = msgs_per_s × payload_bytes (with touch=false only headers are written)"
+             gb_per_s = msgs_per_s × payload_bytes / 1e9, only where every byte was written \
+             (touch); untouched rows are a rate of handing over buffers (data: zero-copy) or, for \
+             uds, of the kernel copying bytes nobody wrote (data: kernel copy)"
         ),
+        throughput_window: BATCH,
+        throughput_backpressure: format!(
+            "the sender waits for the ack of each batch before it sends the next, so at most \
+             {BATCH} frames are in flight: iceoryx2's subscriber buffer ({BATCH}) never overflows, \
+             crossbeam's bounded channel ({}) never blocks, the socket's buffer may block the \
+             writer",
+            BATCH + 4
+        ),
+        load: meter.finish(),
         elapsed_s: started.elapsed().as_secs_f64(),
     };
     let mut doc = BenchDoc::new("comm", settings, results);
-    doc.checks = checks(&doc.results);
+    doc.checks = checks(&doc.results, clock_read_ns);
     doc.notes = notes;
     Ok(doc)
+}
+
+/// ns per CLOCK_MONOTONIC read: the median of 15 batches of 20 000 back-to-back reads.
+fn clock_read_cost_ns() -> f64 {
+    const READS: u64 = 20_000;
+    let per_batch: Vec<f64> = (0..15)
+        .map(|_| {
+            let t0 = monotonic_ns();
+            let mut acc = 0u64;
+            for _ in 0..READS {
+                acc = acc.wrapping_add(monotonic_ns());
+            }
+            let t1 = monotonic_ns();
+            std::hint::black_box(acc);
+            t1.saturating_sub(t0) as f64 / READS as f64
+        })
+        .collect();
+    super::median(&per_batch)
 }
 
 fn to_result(case: &Case, m: &Measured) -> CommResult {
@@ -1036,11 +1396,19 @@ fn to_result(case: &Case, m: &Measured) -> CommResult {
     } else {
         0.0
     };
+    let data = if case.touch {
+        "written"
+    } else if case.transport == Transport::Uds {
+        "kernel copy"
+    } else {
+        "zero-copy"
+    };
     CommResult {
         transport: case.transport.name().into(),
         wait: case.wait.name().into(),
         placement: case.placement.name().into(),
         cpus: case.placement.cpus(),
+        ends: Ends::of(case.transport).name().into(),
         touch: case.touch,
         payload_bytes: bytes,
         message_type: case.payload.type_name().into(),
@@ -1049,19 +1417,139 @@ fn to_result(case: &Case, m: &Measured) -> CommResult {
         round_trip: Percentiles::from_ns(&m.rtt),
         iterations: m.iterations,
         same_cpu_fraction: m.same_cpu as f64 / m.iterations.max(1) as f64,
+        data: data.into(),
         msgs_per_s,
-        gb_per_s: msgs_per_s * bytes as f64 / 1e9,
+        gb_per_s: case.touch.then(|| msgs_per_s * bytes as f64 / 1e9),
         throughput_msgs: m.tput_msgs,
         wake: matches!(case.wait, WaitStrategy::Hybrid { .. }).then_some(m.wake),
     }
 }
 
-/// The two claims the bench exists to show, on untouched byte payloads, each transport at its
-/// best (wait, placement) for 1 MiB: iceoryx2's 1 MiB / 64 B one-hop p50 within that same
+fn to_ping_result(pc: &PingCase, m: &PingMeasured) -> PingpongResult {
+    let total_s = m.total.as_secs_f64();
+    PingpongResult {
+        transport: pc.transport.name().into(),
+        wait: "spin".into(),
+        placement: pc.placement.name().into(),
+        cpus: pc.placement.cpus(),
+        ends: pc.ends.name().into(),
+        touch: false,
+        payload_bytes: pc.size,
+        message_type: "bytes".into(),
+        metric: "pingpong".into(),
+        iterations: m.iterations,
+        total_s,
+        latency_ns: total_s * 1e9 / m.iterations.max(1) as f64 / 2.0,
+    }
+}
+
+/// The claims the bench exists to show, on untouched byte payloads, each transport at its best
+/// (wait, placement) for 1 MiB: iceoryx2's 1 MiB / 64 B one-hop p50 within that same
 /// configuration (size independence; the detail lists every configuration's ratio), and UDS's
 /// best 1 MiB p50 over iceoryx2's. Unpinned rows are only paired when both sizes ran with the
-/// same observed placement (both mostly on one CPU, or both mostly on two).
-fn checks(rs: &[CommResult]) -> Vec<Check> {
+/// same observed placement (both mostly on one CPU, or both mostly on two). Then the one-hop
+/// method against the round trips ([`bound_checks`]).
+fn checks(rows: &[CommRow], clock_read_ns: f64) -> Vec<Check> {
+    let rs: Vec<CommResult> = rows.iter().filter_map(CommRow::one_hop).cloned().collect();
+    let pp: Vec<PingpongResult> = rows.iter().filter_map(CommRow::pingpong).cloned().collect();
+    let mut out = size_checks(&rs);
+    out.extend(bound_checks(&rs, &pp, clock_read_ns));
+    out
+}
+
+/// iceoryx2 spin, untouched bytes, ends on two CPUs (cross-core, or unpinned without `--pin`):
+/// the one-hop p50 exceeds half the round trip measured in the same loop by at most one clock
+/// read (the one-way stamps add a clock read to each hop, nothing else), and exceeds the
+/// `pingpong` of the same size between the same two processes (iceoryx2's own method, nothing
+/// but the hand-over) by what a Shoal message adds: its loan, its 32-byte header, one clock read.
+fn bound_checks(rs: &[CommResult], pp: &[PingpongResult], clock_read_ns: f64) -> Vec<Check> {
+    let placement = if rs.iter().any(|r| r.placement == "cross-core") {
+        "cross-core"
+    } else {
+        "unpinned"
+    };
+    let rows: Vec<&CommResult> = rs
+        .iter()
+        .filter(|r| {
+            r.transport == "iceoryx2"
+                && r.wait == "spin"
+                && r.placement == placement
+                && r.message_type == "bytes"
+                && !r.touch
+        })
+        .collect();
+    let mut out = Vec::new();
+    let worst = |v: &[(f64, String)]| v.iter().map(|(x, _)| *x).fold(f64::NEG_INFINITY, f64::max);
+    let excess: Vec<(f64, String)> = rows
+        .iter()
+        .map(|r| {
+            let x = (r.one_hop.p50_us - r.round_trip.p50_us / 2.0) * 1e3;
+            (
+                x,
+                format!(
+                    "{}: one-hop {:.0} ns, round trip / 2 {:.0} ns",
+                    human_bytes(r.payload_bytes),
+                    r.one_hop.p50_us * 1e3,
+                    r.round_trip.p50_us * 1e3 / 2.0
+                ),
+            )
+        })
+        .collect();
+    if !excess.is_empty() {
+        out.push(Check::at_most(
+            "iceoryx2 spin: one-hop p50 − round trip p50 / 2, ns (at most one clock read)",
+            worst(&excess),
+            clock_read_ns,
+            format!(
+                "{placement}, untouched; {}; a clock read costs {clock_read_ns:.0} ns",
+                excess
+                    .iter()
+                    .map(|(_, d)| d.as_str())
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            ),
+        ));
+    }
+    let vs_pp: Vec<(f64, String)> = rows
+        .iter()
+        .filter_map(|r| {
+            let p = pp.iter().find(|p| {
+                p.transport == r.transport
+                    && p.ends == r.ends
+                    && p.placement == r.placement
+                    && p.payload_bytes == r.payload_bytes
+            })?;
+            Some((
+                r.one_hop.p50_us * 1e3 - p.latency_ns,
+                format!(
+                    "{}: one-hop {:.0} ns, pingpong {:.0} ns",
+                    human_bytes(r.payload_bytes),
+                    r.one_hop.p50_us * 1e3,
+                    p.latency_ns
+                ),
+            ))
+        })
+        .collect();
+    if !vs_pp.is_empty() {
+        out.push(Check::at_most(
+            "iceoryx2 spin, two processes: one-hop p50 − pingpong, ns (at most one clock read)",
+            worst(&vs_pp),
+            clock_read_ns,
+            format!(
+                "{placement}, untouched; {}; a clock read costs {clock_read_ns:.0} ns",
+                vs_pp
+                    .iter()
+                    .map(|(_, d)| d.as_str())
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            ),
+        ));
+    }
+    out
+}
+
+/// The size-independence and UDS-vs-iceoryx2 claims (see [`checks`]).
+fn size_checks(rs: &[CommResult]) -> Vec<Check> {
     let mib = 1 << 20;
     let untouched = |transport: &str, bytes: usize| {
         rs.iter()
@@ -1150,28 +1638,55 @@ fn checks(rs: &[CommResult]) -> Vec<Check> {
     out
 }
 
-impl BenchDoc<CommResult, CommSettings> {
+impl BenchDoc<CommRow, CommSettings> {
     /// The human-readable table (what `shoal bench comm` prints without `--json`).
     pub(crate) fn table(&self) -> String {
         use std::fmt::Write as _;
         let h = &self.hardware;
+        let st = &self.settings;
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "shoal bench comm{} — {}",
-            if self.settings.quick { " --quick" } else { "" },
+            "shoal bench comm{}{} — {}",
+            if st.quick { " --quick" } else { "" },
+            if st.pin { " --pin" } else { "" },
             h.summary()
         );
         let _ = writeln!(
             s,
-            "latency: one-hop from CLOCK_MONOTONIC timestamps in the frame (µs); rtt = ping-pong in \
-             the initiator; msgs/s: streaming, batches of {BATCH}; GB/s only where bytes are written \
-             (touch, or uds which always copies); 1cpu = round trips with both ends on one CPU. \
-             hybrid = spin {:.0} µs, yield {:.0} µs, then block.",
-            self.settings.hybrid_spin_us, self.settings.hybrid_yield_us
+            "{}; a clock read costs {:.1} ns.",
+            st.load.describe(),
+            st.clock_read_ns
         );
+        let _ = writeln!(
+            s,
+            "one-hop: CLOCK_MONOTONIC stamps in the frame (µs): the writer's before its loan, the \
+             reader's when receive returns it; rtt = the same ping-pong, t_send to arrival; pingpong \
+             = iceoryx2's own method, busy-wait A→B→A, total / N / 2 (µs), same transport and \
+             ends, untouched. msgs/s: streaming, window {} frames, the sender waits for each \
+             batch's ack; GB/s only where the sender wrote every byte (touch), zero-copy = buffers \
+             handed over, kernel copy = the socket copied bytes nobody wrote. 1cpu = round trips \
+             with both ends on one CPU. hybrid = spin {:.0} µs, yield {:.0} µs, then block.",
+            st.throughput_window, st.hybrid_spin_us, st.hybrid_yield_us
+        );
+        let pings: Vec<&PingpongResult> =
+            self.results.iter().filter_map(CommRow::pingpong).collect();
+        let pingpong_of = |r: &CommResult| {
+            pings
+                .iter()
+                .find(|p| {
+                    (r.wait == "spin" || r.transport == "uds")
+                        && !r.touch
+                        && r.message_type == "bytes"
+                        && p.transport == r.transport
+                        && p.ends == r.ends
+                        && p.placement == r.placement
+                        && p.payload_bytes == r.payload_bytes
+                })
+                .map_or_else(|| "-".to_string(), |p| format!("{:.2}", p.latency_ns / 1e3))
+        };
         let mut placement = "";
-        for r in &self.results {
+        for r in self.results.iter().filter_map(CommRow::one_hop) {
             if r.placement != placement {
                 placement = &r.placement;
                 let cpus = r
@@ -1181,7 +1696,7 @@ impl BenchDoc<CommResult, CommSettings> {
                 let _ = writeln!(s, "\n== {placement}{cpus}");
                 let _ = writeln!(
                     s,
-                    "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} | {:>11} {:>8} | {:>6} {:>5}",
+                    "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} {:>8} | {:>11} {:>11} | {:>6} {:>5}",
                     "transport",
                     "wait",
                     "message",
@@ -1193,17 +1708,16 @@ impl BenchDoc<CommResult, CommSettings> {
                     "p99.9",
                     "max",
                     "rtt p50",
+                    "pingpong",
                     "msgs/s",
                     "GB/s",
                     "iters",
                     "1cpu"
                 );
             }
-            // Untouched zero-copy rows hand over buffers without writing them: no GB/s to speak of.
-            let gbs = if r.touch || r.transport == "uds" {
-                format!("{:.3}", r.gb_per_s)
-            } else {
-                "-".into()
+            let gbs = match r.gb_per_s {
+                Some(g) => format!("{g:.3}"),
+                None => r.data.clone(),
             };
             let size = if r.message_type == "bytes" {
                 human_bytes(r.payload_bytes)
@@ -1212,7 +1726,7 @@ impl BenchDoc<CommResult, CommSettings> {
             };
             let _ = writeln!(
                 s,
-                "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} | {:>8.2} | {:>11.0} {:>8} | {:>6} {:>4.0}%",
+                "{:<10} {:<8} {:<12} {:>7} {:<5} | {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} | {:>8.2} {:>8} | {:>11.0} {:>11} | {:>6} {:>4.0}%",
                 r.transport,
                 r.wait,
                 r.message_type,
@@ -1224,22 +1738,41 @@ impl BenchDoc<CommResult, CommSettings> {
                 r.one_hop.p999_us,
                 r.one_hop.max_us,
                 r.round_trip.p50_us,
+                pingpong_of(r),
                 r.msgs_per_s,
                 gbs,
                 r.iterations,
                 r.same_cpu_fraction * 100.0
             );
         }
+        if !pings.is_empty() {
+            let _ = writeln!(
+                s,
+                "\n== pingpong: iceoryx2's method (busy-wait A→B→A, total / N / 2), untouched"
+            );
+            let _ = writeln!(
+                s,
+                "{:<10} {:<10} {:<11} {:>7} | {:>12} {:>10} {:>9}",
+                "transport", "ends", "placement", "bytes", "latency ns", "N", "total s"
+            );
+            for p in &pings {
+                let _ = writeln!(
+                    s,
+                    "{:<10} {:<10} {:<11} {:>7} | {:>12.1} {:>10} {:>9.3}",
+                    p.transport,
+                    p.ends,
+                    p.placement,
+                    human_bytes(p.payload_bytes),
+                    p.latency_ns,
+                    p.iterations,
+                    p.total_s
+                );
+            }
+        }
         if !self.checks.is_empty() {
             let _ = writeln!(s);
         }
-        super::write_footer(
-            &mut s,
-            &self.checks,
-            &self.notes,
-            self.settings.elapsed_s,
-            1,
-        );
+        super::write_footer(&mut s, &self.checks, &self.notes, st.elapsed_s, 1);
         s
     }
 }
@@ -1329,9 +1862,36 @@ fn peer(args: &[String]) -> std::result::Result<(), PeerError> {
     };
     ensure_size(payload, size).map_err(|e| usage(format!("{e}")))?;
     let touch = num("touch")? != 0;
+    let mut cpu = None;
     if let Some(c) = kv.get("cpu") {
         let c: usize = c.parse().map_err(|_| usage("cpu: not a number".into()))?;
         affinity::pin_current_thread(c).with_context(|| format!("pinning to CPU {c}"))?;
+        cpu = Some(cpu_id(c));
+    }
+    match kv.get("mode").copied() {
+        None | Some("onehop") => {}
+        Some("pingpong") => {
+            return match transport {
+                Transport::Iceoryx2 => {
+                    let cfg = ice_config(get("prefix")?, get("root")?)?;
+                    let node = ice_node(&cfg, "shoal-bench-peer")?;
+                    let (a2b, b2a) = ice_services(&node, get("service")?, false)?;
+                    let mut b = IcePing::new(&b2a, &a2b, size)?;
+                    Ok(follow_process(&mut b, PEER_IDLE)?)
+                }
+                Transport::Uds => {
+                    let path = get("socket")?;
+                    let stream = UnixStream::connect(path)
+                        .with_context(|| format!("connecting to {path}"))?;
+                    let mut b = UdsPing::new(stream, size)?;
+                    Ok(follow_process(&mut b, PEER_IDLE)?)
+                }
+                Transport::Crossbeam => Err(usage(
+                    "crossbeam runs in threads, not in a peer process".into(),
+                )),
+            };
+        }
+        Some(m) => return Err(usage(format!("bad mode {m:?}"))),
     }
     match transport {
         Transport::Iceoryx2 => {
@@ -1345,14 +1905,14 @@ fn peer(args: &[String]) -> std::result::Result<(), PeerError> {
                     Box::new(IceTyped::<DeliveryFrame>::new(&node, base, false, wait)?)
                 }
             };
-            serve(end.as_mut(), PEER_IDLE)?;
+            serve(end.as_mut(), PEER_IDLE, cpu)?;
         }
         Transport::Uds => {
             let path = get("socket")?;
             let stream =
                 UnixStream::connect(path).with_context(|| format!("connecting to {path}"))?;
             let mut end = UdsEnd::new(stream, payload, touch)?;
-            serve(&mut end, PEER_IDLE)?;
+            serve(&mut end, PEER_IDLE, cpu)?;
         }
         Transport::Crossbeam => {
             return Err(usage(
@@ -1378,7 +1938,7 @@ mod tests {
 
     #[test]
     fn frames_have_no_padding() {
-        assert_eq!(HDR, 48);
+        assert_eq!(HDR, 32);
         assert_eq!(
             std::mem::size_of::<StateFrame>(),
             HDR + std::mem::size_of::<VehicleState>()
@@ -1411,10 +1971,10 @@ mod tests {
                         (Box::new(a), Box::new(b))
                     }
                 };
-                let h = std::thread::spawn(move || serve(b.as_mut(), PEER_IDLE));
+                let h = std::thread::spawn(move || serve(b.as_mut(), PEER_IDLE, None));
                 let mut peer = PeerSide::Thread(Some(h));
                 let budget = Budget::for_opts(true);
-                let m = measure(a.as_mut(), &mut peer, &budget, &Stop::new()).unwrap();
+                let m = measure(a.as_mut(), &mut peer, &budget, &Stop::new(), None).unwrap();
                 peer.finish().unwrap();
                 let case = Case {
                     transport: Transport::Crossbeam,
@@ -1436,10 +1996,16 @@ mod tests {
         drop(b);
         let h = std::thread::spawn(|| -> Result<()> { bail!("died") });
         let mut peer = PeerSide::Thread(Some(h));
-        let e = measure(&mut a, &mut peer, &Budget::for_opts(true), &Stop::new())
-            .map_err(|e| peer.explain(e))
-            .err()
-            .expect("must fail");
+        let e = measure(
+            &mut a,
+            &mut peer,
+            &Budget::for_opts(true),
+            &Stop::new(),
+            None,
+        )
+        .map_err(|e| peer.explain(e))
+        .err()
+        .expect("must fail");
         assert!(format!("{e:#}").contains("disconnected"), "{e:#}");
     }
 
@@ -1450,6 +2016,7 @@ mod tests {
             wait: w.into(),
             placement: "unpinned".into(),
             cpus: None,
+            ends: "processes".into(),
             touch: false,
             payload_bytes: bytes,
             message_type: "bytes".into(),
@@ -1461,8 +2028,9 @@ mod tests {
             round_trip: Percentiles::default(),
             iterations: 1,
             same_cpu_fraction: 0.0,
+            data: "zero-copy".into(),
             msgs_per_s: 1.0,
-            gb_per_s: 0.0,
+            gb_per_s: None,
             throughput_msgs: 8,
             wake: None,
         };
@@ -1473,7 +2041,7 @@ mod tests {
             mk("iceoryx2", "blocking", 1 << 20, 45.0),
             mk("uds", "blocking", 1 << 20, 100.0),
         ];
-        let c = checks(&rs);
+        let c = size_checks(&rs);
         assert_eq!(c.len(), 2);
         assert!((c[0].value - 2.0).abs() < 1e-9 && c[0].holds);
         assert!((c[1].value - 50.0).abs() < 1e-9 && c[1].holds);
@@ -1487,7 +2055,7 @@ mod tests {
             mk("iceoryx2", "blocking", 1 << 20, 3.7),
             mk("uds", "blocking", 1 << 20, 85.0),
         ];
-        let c = checks(&rs);
+        let c = size_checks(&rs);
         assert!((c[0].value - 3.7 / 3.6).abs() < 1e-9 && c[0].holds, "{c:?}");
         assert!(
             c[0].detail.contains("spin unpinned: 6666.67"),

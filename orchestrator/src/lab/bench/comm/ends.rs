@@ -22,44 +22,42 @@ use shoal_processes::wait::{WaitError, WaitStrategy, Waiter, WakeCounts};
 // ---------------------------------------------------------------------------------------------
 // Wire: header and typed frames
 
-/// The bench header at the start of every frame. All timestamps are CLOCK_MONOTONIC ns.
+/// The bench header at the start of every frame (32 bytes: the instrumentation a frame carries
+/// beyond its payload; an untouched frame writes nothing else). Timestamps are CLOCK_MONOTONIC ns.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
 pub(crate) struct Header {
-    pub kind: u32,
+    pub kind: u16,
+    /// Pong: the CPU the peer ran on when it saw the ping (`u16::MAX`: unknown).
+    pub cpu: u16,
     /// Length of the whole frame in bytes.
     pub len: u32,
     /// Ping / pong sequence number; in an ack, the number of batch frames received.
     pub seq: u64,
-    /// When the writer of this frame started to write it.
+    /// When the writer of this frame started to produce it (before its loan).
     pub t_send: u64,
-    /// Pong: the ping's `t_send`.
-    pub echo_send: u64,
-    /// Pong: when the peer saw the ping.
-    pub echo_recv: u64,
-    /// Pong: the CPU the peer ran on when it saw the ping (`sched_getcpu`).
-    pub cpu: u32,
-    pub _pad: u32,
+    /// Pong: the ping's one-hop latency as the peer measured it (its arrival − its `t_send`).
+    pub fwd_ns: u64,
 }
 
-/// The CPU the calling thread runs on now (u32::MAX if unknown).
-pub(super) fn current_cpu() -> u32 {
+/// The CPU the calling thread runs on now (`u16::MAX` if unknown).
+pub(super) fn current_cpu() -> u16 {
     // SAFETY: sched_getcpu has no preconditions.
     let c = unsafe { libc::sched_getcpu() };
-    if c < 0 { u32::MAX } else { c as u32 }
+    u16::try_from(c).unwrap_or(u16::MAX)
 }
 
 pub(super) const HDR: usize = std::mem::size_of::<Header>();
 
-pub(super) const PING: u32 = 1;
-pub(super) const PONG: u32 = 2;
-pub(super) const BATCH_FRAME: u32 = 3;
-pub(super) const BATCH_END: u32 = 4;
-pub(super) const ACK: u32 = 5;
-pub(super) const STOP: u32 = 6;
-pub(super) const READY: u32 = 7;
+pub(super) const PING: u16 = 1;
+pub(super) const PONG: u16 = 2;
+pub(super) const BATCH_FRAME: u16 = 3;
+pub(super) const BATCH_END: u16 = 4;
+pub(super) const ACK: u16 = 5;
+pub(super) const STOP: u16 = 6;
+pub(super) const READY: u16 = 7;
 
-pub(super) fn header(kind: u32, seq: u64) -> Header {
+pub(super) fn header(kind: u16, seq: u64) -> Header {
     Header {
         kind,
         seq,
@@ -178,8 +176,9 @@ pub(super) trait End {
     /// Send one frame (`full`: the whole payload; otherwise a header-only frame where the
     /// transport allows it). Stamps and returns `t_send`.
     fn send(&mut self, h: Header, full: bool) -> Result<u64>;
-    /// The next frame and when it became visible.
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)>;
+    /// The next frame and when it became visible (CLOCK_MONOTONIC ns, read before the frame's
+    /// header is); a [`Silent`] error after `timeout` without one.
+    fn recv(&mut self, timeout: Duration) -> Result<(Header, u64)>;
     /// Wake counts of this end's waiter since the last call.
     fn take_wake(&mut self) -> WakeCounts;
 }
@@ -364,13 +363,13 @@ impl End for IceBytes {
         Ok(t)
     }
 
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
+    fn recv(&mut self, timeout: Duration) -> Result<(Header, u64)> {
         let sub = &self.subscriber;
         let wake = &self.wake;
         let sample = self
             .waiter
-            .wait(
-                deadline,
+            .wait_for(
+                timeout,
                 || sub.receive().map_err(iox("receive")),
                 |d| wake.block(d).map(|_| None),
             )
@@ -446,13 +445,13 @@ impl<F: Frame> End for IceTyped<F> {
         Ok(t)
     }
 
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
+    fn recv(&mut self, timeout: Duration) -> Result<(Header, u64)> {
         let sub = &self.subscriber;
         let wake = &self.wake;
         let sample = self
             .waiter
-            .wait(
-                deadline,
+            .wait_for(
+                timeout,
                 || sub.receive().map_err(iox("receive")),
                 |d| wake.block(d).map(|_| None),
             )
@@ -479,6 +478,9 @@ pub(super) fn fill_typed<F: Frame>(seq: u64, buf: &mut [u8]) {
     unsafe { std::ptr::copy_nonoverlapping(&v as *const F as *const u8, buf.as_mut_ptr(), n) };
 }
 
+/// The longest single blocking read of a [`UdsEnd`].
+const UDS_READ_SLICE: Duration = Duration::from_millis(100);
+
 /// A Unix stream socket, blocking reads and writes; frames are `Header.len` bytes.
 pub(super) struct UdsEnd {
     stream: UnixStream,
@@ -494,8 +496,8 @@ pub(super) struct UdsEnd {
 impl UdsEnd {
     pub(super) fn new(stream: UnixStream, payload: Payload, touch: bool) -> Result<Self> {
         stream.set_nonblocking(false)?;
-        // Reads wake up at least every 200 ms to check the caller's deadline.
-        stream.set_read_timeout(Some(Duration::from_millis(200)))?;
+        // Reads wake up at least every UDS_READ_SLICE to check the caller's timeout.
+        stream.set_read_timeout(Some(UDS_READ_SLICE))?;
         stream.set_write_timeout(Some(WAIT_DEADLINE))?;
         let size = payload.bytes();
         let fill: Option<FillFn> = match payload {
@@ -537,8 +539,10 @@ impl End for UdsEnd {
         Ok(t)
     }
 
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
-        let started = Instant::now();
+    fn recv(&mut self, timeout: Duration) -> Result<(Header, u64)> {
+        // The clock is read only once a read came back empty: a frame that arrives within one
+        // blocking read costs no clock read beyond its arrival stamp.
+        let mut started: Option<Instant> = None;
         loop {
             let avail = self.end - self.start;
             let mut need = HDR;
@@ -577,11 +581,18 @@ impl End for UdsEnd {
                         std::io::ErrorKind::WouldBlock
                             | std::io::ErrorKind::TimedOut
                             | std::io::ErrorKind::Interrupted
-                    ) => {}
+                    ) =>
+                {
+                    let now = Instant::now();
+                    // The first empty read began up to one read timeout ago.
+                    let since = *started
+                        .get_or_insert_with(|| now.checked_sub(UDS_READ_SLICE).unwrap_or(now));
+                    let waited = now.saturating_duration_since(since);
+                    if waited >= timeout {
+                        return Err(Silent(waited).into());
+                    }
+                }
                 Err(e) => return Err(e).context("unix socket read"),
-            }
-            if Instant::now() >= deadline {
-                return Err(Silent(started.elapsed()).into());
             }
         }
     }
@@ -696,11 +707,11 @@ impl End for XBytes {
         Ok(t)
     }
 
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
+    fn recv(&mut self, timeout: Duration) -> Result<(Header, u64)> {
         let rx = &self.rx;
         let f = self
             .waiter
-            .wait(deadline, || xpoll(rx), |d| xblock(rx, d))
+            .wait_for(timeout, || xpoll(rx), |d| xblock(rx, d))
             .map_err(wait_err)?;
         let t = monotonic_ns();
         if let Some(b) = f.buf {
@@ -749,11 +760,11 @@ impl<F: Frame> End for XTyped<F> {
         Ok(t)
     }
 
-    fn recv(&mut self, deadline: Instant) -> Result<(Header, u64)> {
+    fn recv(&mut self, timeout: Duration) -> Result<(Header, u64)> {
         let rx = &self.rx;
         let v = self
             .waiter
-            .wait(deadline, || xpoll(rx), |d| xblock(rx, d))
+            .wait_for(timeout, || xpoll(rx), |d| xblock(rx, d))
             .map_err(wait_err)?;
         let t = monotonic_ns();
         Ok((v.hdr(), t))
