@@ -818,7 +818,7 @@ fn comm_rows(docs: &[Value]) -> Vec<CommRow> {
     let mut out: Vec<CommRow> = Vec::new();
     for d in docs {
         for r in d["results"].as_array().into_iter().flatten() {
-            if text(r, "message_type") != "bytes" {
+            if text(r, "message_type") != "bytes" || text(r, "metric") == "pingpong" {
                 continue;
             }
             let row = CommRow {
@@ -1099,9 +1099,12 @@ fn comm_tables(docs: &[Value], rows: &[CommRow]) -> String {
     let _ = writeln!(s, "### Communication: one-hop latency (µs), p50 / p99\n");
     for d in docs {
         let st = &d["settings"];
+        let clock = st["clock_read_ns"]
+            .as_f64()
+            .map_or_else(String::new, |c| format!(" A clock read cost {c:.0} ns."));
         let _ = writeln!(
             s,
-            "- {} — `shoal bench comm{}{}`",
+            "- {} — `shoal bench comm{}{}`. {}{clock}",
             hardware_line(d),
             if st["quick"].as_bool().unwrap_or(false) {
                 " --quick"
@@ -1112,7 +1115,8 @@ fn comm_tables(docs: &[Value], rows: &[CommRow]) -> String {
                 " --pin"
             } else {
                 ""
-            }
+            },
+            load_line(d)
         );
     }
     let sizes: Vec<f64> = {
@@ -1126,7 +1130,7 @@ fn comm_tables(docs: &[Value], rows: &[CommRow]) -> String {
             if touch {
                 "Payload written in full by the sender (touch)"
             } else {
-                "Buffers handed over untouched (only the 48-byte header is written)"
+                "Buffers handed over untouched (only the 32-byte bench header is written)"
             }
         );
         let mut head = "| placement | transport | wait |".to_string();
@@ -1162,6 +1166,7 @@ fn comm_tables(docs: &[Value], rows: &[CommRow]) -> String {
             }
         }
     }
+    s.push_str(&pingpong_table(docs));
     let _ = writeln!(s);
     for d in docs {
         for c in d["checks"].as_array().into_iter().flatten() {
@@ -1182,6 +1187,73 @@ fn comm_tables(docs: &[Value], rows: &[CommRow]) -> String {
         }
     }
     let _ = writeln!(s);
+    s
+}
+
+/// The `pingpong` rows of the comm documents: ns per hop by iceoryx2's own method, one row per
+/// (placement, transport, ends), one column per size.
+fn pingpong_table(docs: &[Value]) -> String {
+    let rows: Vec<&Value> = docs
+        .iter()
+        .flat_map(|d| d["results"].as_array().into_iter().flatten())
+        .filter(|r| text(r, "metric") == "pingpong")
+        .collect();
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n`pingpong` (ns): iceoryx2's own benchmark method for every transport – busy-wait \
+         A→B→A, payloads never written or read, total time / N / 2 (N round trips, at most \
+         1 000 000):\n"
+    );
+    let sizes: BTreeSet<u64> = rows
+        .iter()
+        .map(|r| num(r, "payload_bytes") as u64)
+        .collect();
+    let mut head = "| placement | transport | ends |".to_string();
+    let mut rule = "|---|---|---|".to_string();
+    for b in &sizes {
+        let _ = write!(head, " {} |", human_bytes(*b as usize));
+        rule.push_str("---:|");
+    }
+    let _ = writeln!(s, "{head} N |\n{rule}---:|");
+    let mut keys: Vec<(String, String, String)> = Vec::new();
+    for r in &rows {
+        let k = (
+            text(r, "placement").to_string(),
+            text(r, "transport").to_string(),
+            text(r, "ends").to_string(),
+        );
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for (p, t, e) in &keys {
+        let of = |b: u64| {
+            rows.iter().find(|r| {
+                text(r, "placement") == p
+                    && text(r, "transport") == t
+                    && text(r, "ends") == e
+                    && num(r, "payload_bytes") as u64 == b
+            })
+        };
+        let cells: Vec<String> = sizes
+            .iter()
+            .map(|b| of(*b).map_or_else(|| "–".into(), |r| format!("{:.0}", num(r, "latency_ns"))))
+            .collect();
+        let ns: Vec<u64> = sizes
+            .iter()
+            .filter_map(|b| of(*b).and_then(|r| r["iterations"].as_u64()))
+            .collect();
+        let n = match (ns.iter().min(), ns.iter().max()) {
+            (Some(lo), Some(hi)) if lo == hi => format!("{lo}"),
+            (Some(lo), Some(hi)) => format!("{lo}–{hi}"),
+            _ => "–".into(),
+        };
+        let _ = writeln!(s, "| {p} | {t} | {e} | {} | {n} |", cells.join(" | "));
+    }
     s
 }
 
