@@ -146,7 +146,7 @@ fn quick_json_has_every_transport_and_leaves_no_shm_files() {
     assert!(num(&doc["settings"], "clock_read_ns") > 0.0);
     // The claims are reported (whether they hold on a noisy machine is not asserted here).
     assert!(
-        doc["checks"].as_array().is_some_and(|c| c.len() == 4),
+        doc["checks"].as_array().is_some_and(|c| c.len() == 3),
         "{}",
         doc["checks"]
     );

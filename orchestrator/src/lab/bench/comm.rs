@@ -1451,18 +1451,18 @@ fn to_ping_result(pc: &PingCase, m: &PingMeasured) -> PingpongResult {
 /// method against the round trips ([`bound_checks`]).
 fn checks(rows: &[CommRow], clock_read_ns: f64) -> Vec<Check> {
     let rs: Vec<CommResult> = rows.iter().filter_map(CommRow::one_hop).cloned().collect();
-    let pp: Vec<PingpongResult> = rows.iter().filter_map(CommRow::pingpong).cloned().collect();
     let mut out = size_checks(&rs);
-    out.extend(bound_checks(&rs, &pp, clock_read_ns));
+    out.extend(bound_checks(&rs, clock_read_ns));
     out
 }
 
 /// iceoryx2 spin, untouched bytes, ends on two CPUs (cross-core, or unpinned without `--pin`):
 /// the one-hop p50 exceeds half the round trip measured in the same loop by at most one clock
-/// read (the one-way stamps add a clock read to each hop, nothing else), and exceeds the
-/// `pingpong` of the same size between the same two processes (iceoryx2's own method, nothing
-/// but the hand-over) by what a Shoal message adds: its loan, its 32-byte header, one clock read.
-fn bound_checks(rs: &[CommResult], pp: &[PingpongResult], clock_read_ns: f64) -> Vec<Check> {
+/// read (the one-way stamps add a clock read to each hop, nothing else). The `pingpong` of the
+/// same case is shown beside the one-hop in the table but is no check: it is a mean over every
+/// round trip, preemptions included, where the one-hop is a median, and a Shoal hop also pays
+/// what upstream's loop leaves out (the loan on the critical path, the reader's header read).
+fn bound_checks(rs: &[CommResult], clock_read_ns: f64) -> Vec<Check> {
     let placement = if rs.iter().any(|r| r.placement == "cross-core") {
         "cross-core"
     } else {
@@ -1503,41 +1503,6 @@ fn bound_checks(rs: &[CommResult], pp: &[PingpongResult], clock_read_ns: f64) ->
             format!(
                 "{placement}, untouched; {}; a clock read costs {clock_read_ns:.0} ns",
                 excess
-                    .iter()
-                    .map(|(_, d)| d.as_str())
-                    .collect::<Vec<_>>()
-                    .join("; ")
-            ),
-        ));
-    }
-    let vs_pp: Vec<(f64, String)> = rows
-        .iter()
-        .filter_map(|r| {
-            let p = pp.iter().find(|p| {
-                p.transport == r.transport
-                    && p.ends == r.ends
-                    && p.placement == r.placement
-                    && p.payload_bytes == r.payload_bytes
-            })?;
-            Some((
-                r.one_hop.p50_us * 1e3 - p.latency_ns,
-                format!(
-                    "{}: one-hop {:.0} ns, pingpong {:.0} ns",
-                    human_bytes(r.payload_bytes),
-                    r.one_hop.p50_us * 1e3,
-                    p.latency_ns
-                ),
-            ))
-        })
-        .collect();
-    if !vs_pp.is_empty() {
-        out.push(Check::at_most(
-            "iceoryx2 spin, two processes: one-hop p50 − pingpong, ns (at most one clock read)",
-            worst(&vs_pp),
-            clock_read_ns,
-            format!(
-                "{placement}, untouched; {}; a clock read costs {clock_read_ns:.0} ns",
-                vs_pp
                     .iter()
                     .map(|(_, d)| d.as_str())
                     .collect::<Vec<_>>()
@@ -2063,5 +2028,21 @@ mod tests {
             c[0].detail
         );
         assert!((c[1].value - 85.0 / 3.7).abs() < 1e-9 && c[1].holds);
+
+        // The one-hop bound: p50 − round trip p50 / 2 against one clock read, worst size.
+        let with_rtt = |bytes: usize, hop: f64, rtt: f64| {
+            let mut r = mk("iceoryx2", "spin", bytes, hop);
+            r.round_trip.p50_us = rtt;
+            r
+        };
+        let rs = vec![with_rtt(64, 1.10, 2.30), with_rtt(1 << 20, 1.20, 2.34)];
+        let c = bound_checks(&rs, 40.0);
+        assert_eq!(c.len(), 1);
+        assert!((c[0].value - 30.0).abs() < 1e-6 && c[0].holds, "{c:?}");
+        let c = bound_checks(&rs, 20.0);
+        assert!(!c[0].holds, "{c:?}");
+        let mut rows: Vec<CommRow> = rs.into_iter().map(CommRow::OneHop).collect();
+        rows.push(CommRow::OneHop(mk("uds", "blocking", 1 << 20, 100.0)));
+        assert_eq!(checks(&rows, 40.0).len(), 3);
     }
 }
