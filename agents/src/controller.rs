@@ -2,7 +2,10 @@
 //! fixes it and §5.9 states it step by step: sliding surface (eq. 18), RBF network with a
 //! constant neuron (eq. 21–23, with Shoal's input Z), control law (eq. 24) with an optional
 //! nominal feed-forward, and the adaptive laws for Ŵ (eq. 26) and Λ̂ (eq. 25 corrected, with
-//! dead-zone and projection), each one explicit Euler step per tick.
+//! dead-zone and projection), each one explicit Euler step per tick. With actuator limits the
+//! adaptive laws, the robust term and the trigger read the compensated error z = s − ζ of an
+//! auxiliary system driven by what the saturation took away (docs/design.md §4.12), so nothing
+//! integrates what the actuators could not deliver.
 
 use nalgebra::{Const, DVector, Dyn, OMatrix, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -82,10 +85,14 @@ pub(crate) struct FormationError<const N: usize> {
 /// One tick of control.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct ControlOutput<const N: usize> {
-    /// τ_k after the `tau_max` clamp, held over the tick, N and N·m.
+    /// τ_k after the `tau_max` clamp, held over the tick, N and N·m: what the actuators apply
+    /// (before their faults).
     pub(crate) tau: SVector<f64, N>,
     /// The sliding surface s_k (eq. 18).
     pub(crate) s: SVector<f64, N>,
+    /// z_k = s_k − ζ_k, the compensated error: s without the part the saturation caused (= s
+    /// without `tau_max`).
+    pub(crate) z: SVector<f64, N>,
     /// b̂ = G⁻¹ŴΦ, the network's compensation in actuator units (before this tick's update).
     pub(crate) bhat: SVector<f64, N>,
 }
@@ -139,6 +146,9 @@ pub(crate) struct Daftc<const N: usize, M: Dynamics<N>> {
     w_hat: OMatrix<f64, Const<N>, Dyn>,
     /// λ̂, one effectiveness estimate per actuator channel, projected onto [λ_min, 1].
     lambda_hat: SVector<f64, N>,
+    /// ζ, the auxiliary system's state (inertial, the units of s): stays 0 while no channel
+    /// saturates, and always without `tau_max`.
+    zeta: SVector<f64, N>,
     /// Φ(Z), reused every tick.
     phi: DVector<f64>,
 }
@@ -174,6 +184,7 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
             centers,
             w_hat: OMatrix::<f64, Const<N>, Dyn>::zeros(m + 1),
             lambda_hat: SVector::repeat(1.0),
+            zeta: SVector::zeros(),
             phi: DVector::zeros(m + 1),
         }
     }
@@ -186,6 +197,12 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
     /// ‖Ŵ‖_F after the last step.
     pub(crate) fn w_hat_norm(&self) -> f64 {
         self.w_hat.norm()
+    }
+
+    /// ζ after the last step.
+    #[cfg(test)]
+    pub(crate) fn zeta(&self) -> &SVector<f64, N> {
+        &self.zeta
     }
 
     /// Φ(Z) (eq. 22) with Z = [e_η/s_e, e_v/s_v, ν/s_ν] in place of eq. 23's,
@@ -214,9 +231,9 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
     }
 
     /// One tick (docs/design.md §5.9): τ_k from eq. 24, then one Euler step of the Ŵ law
-    /// (eq. 26) and of the Λ̂ law (eq. 25 corrected). `eta`, `nu` are the vehicle's own native
-    /// state, `j` = J(η) and `j_inv` its inverse (the caller has them already). Fails only where
-    /// the nominal model's J̇ν is singular (feed-forward `nominal`).
+    /// (eq. 26), of the Λ̂ law (eq. 25 corrected) and of the auxiliary system. `eta`, `nu` are
+    /// the vehicle's own native state, `j` = J(η) and `j_inv` its inverse (the caller has them
+    /// already). Fails only where the nominal model's J̇ν is singular (feed-forward `nominal`).
     pub(crate) fn step(
         &mut self,
         eta: &SVector<f64, N>,
@@ -230,6 +247,10 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
 
         // Eq. 18.
         let s = err.e_v + err.e_eta * g.k;
+        // The compensated error: ζ is what the saturation added to s, so z evolves as the
+        // unsaturated loop would (docs/design.md §4.12). ζ = 0 without saturation, and s − 0 is
+        // s bit for bit.
+        let z = s - self.zeta;
 
         self.basis(err, nu);
         let w_phi: SVector<f64, N> = &self.w_hat * &self.phi;
@@ -248,30 +269,55 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
             }
         };
 
-        // Eq. 24: τ = Λ̂⁻¹ G⁻¹ [−ŴΦ − f_ff − K_s s − K_r tanh(s/ε)], G⁻¹ = M̂ J⁻¹.
-        let robust = s.map(|x| (x / g.epsilon).tanh());
+        // Eq. 24: τ = Λ̂⁻¹ G⁻¹ [−ŴΦ − f_ff − K_s s − K_r tanh(z/ε)], G⁻¹ = M̂ J⁻¹. The robust
+        // term acts on z: a saturated channel cannot deliver it anyway, and on z it keeps the
+        // Lyapunov argument free of cross terms.
+        let robust = z.map(|x| (x / g.epsilon).tanh());
         let u = -w_phi - f_ff - s * g.k_s - robust * g.k_r;
-        let mut tau = (m_hat * (j_inv * u)).component_div(&self.lambda_hat);
-        if let Some(limit) = &self.tau_max {
-            for i in 0..N {
-                tau[i] = tau[i].clamp(-limit[i], limit[i]);
+        let demand = (m_hat * (j_inv * u)).component_div(&self.lambda_hat);
+        let mut tau = demand;
+        // ĜΛ̂Δτ with Δτ = sat(τ) − τ: what the saturation took from the demanded ṡ, with the λ̂
+        // the demand was computed with.
+        let taken = match &self.tau_max {
+            None => None,
+            Some(limit) => {
+                for i in 0..N {
+                    tau[i] = demand[i].clamp(-limit[i], limit[i]);
+                }
+                let delta = tau - demand;
+                Some(j * (self.nominal.mass_inv() * delta.component_mul(&self.lambda_hat)))
             }
-        }
+        };
         let bhat = m_hat * (j_inv * w_phi);
 
-        // Eq. 26: Ŵ̇ = Γ_W (s Φᵀ − σ_W Ŵ).
+        // Eq. 26 on z: Ŵ̇ = Γ_W (z Φᵀ − σ_W Ŵ).
         let dt = self.dt;
         self.w_hat.scale_mut(1.0 - dt * g.gamma_w * g.sigma_w);
-        self.w_hat.ger(dt * g.gamma_w, &s, &self.phi, 1.0);
+        self.w_hat.ger(dt * g.gamma_w, &z, &self.phi, 1.0);
+        // With limits, Ŵ is projected so that the network's compensation, in actuator units, is
+        // no larger than the actuators can give: |(Ĝ⁻¹ŴΦ)_i| ≤ tau_max_i for this tick's Φ
+        // (docs/design.md §4.12). The correction is the smallest change of Ŵ (Frobenius) that
+        // takes the excess off, −Ĝ e Φᵀ/‖Φ‖²; ‖Φ‖ ≥ 1 through the constant neuron.
+        if let Some(limit) = &self.tau_max {
+            let b_next = m_hat * (j_inv * (&self.w_hat * &self.phi));
+            let excess =
+                SVector::<f64, N>::from_fn(|i, _| b_next[i] - b_next[i].clamp(-limit[i], limit[i]));
+            if excess.iter().any(|&e| e != 0.0) {
+                let dy = j * (self.nominal.mass_inv() * excess);
+                let phi_sq = self.phi.norm_squared();
+                self.w_hat.ger(-1.0 / phi_sq, &dy, &self.phi, 1.0);
+            }
+        }
 
-        // Λ̂: λ̂̇_k = γ_λ τ_k (Gᵀs)_k − γ_λ σ_λ (λ̂_k − 1) (the law that cancels the cross term of
-        // the proof), projected onto [λ_min, 1]. The gradient scales with τ, so it may only act
-        // once the transient is over: a dead-zone on ‖s‖ < d alone is not enough, because in the
-        // sliding phase of a transient s is small while e_v ≈ −K e_η and τ are huge (measured: λ̂
-        // fell from 1 to 0.26 in one tick at τ_Y = −36 kN and the run diverged, in 4 of 40 seeds
-        // of a single USV and 6 of 20 seeds of the paper scenario). So both parts of s must be
-        // inside the dead-zone as well.
-        let gts = self.nominal.mass_inv() * (j.transpose() * s);
+        // Λ̂: λ̂̇_k = γ_λ τ_k (Gᵀz)_k − γ_λ σ_λ (λ̂_k − 1) (the law that cancels the cross term of
+        // the proof), projected onto [λ_min, 1]; τ is the applied (saturated) command, because
+        // the cross term is G(Λ − Λ̂) times what the actuators apply. The gradient scales with
+        // τ, so it may only act once the transient is over: a dead-zone on ‖s‖ < d alone is not
+        // enough, because in the sliding phase of a transient s is small while e_v ≈ −K e_η
+        // and τ are huge (measured: λ̂ fell from 1 to 0.26 in one tick at τ_Y = −36 kN and the
+        // run diverged, in 4 of 40 seeds of a single USV and 6 of 20 seeds of the paper
+        // scenario). So both parts of s must be inside the dead-zone as well.
+        let gts = self.nominal.mass_inv() * (j.transpose() * z);
         let learn = g.lambda_deadzone > s.norm()
             && g.lambda_deadzone > err.e_v.norm()
             && g.lambda_deadzone > (err.e_eta * g.k).norm();
@@ -282,7 +328,13 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
             self.lambda_hat[i] = next.clamp(g.lambda_min, 1.0);
         }
 
-        Ok(ControlOutput { tau, s, bhat })
+        // The auxiliary system ζ̇ = −K_s ζ + ĜΛ̂Δτ (Chen, Ge & Ren 2011), its decay the loop's
+        // own K_s so that Δτ cancels from ż exactly.
+        if let Some(taken) = taken {
+            self.zeta += (taken - self.zeta * g.k_s) * dt;
+        }
+
+        Ok(ControlOutput { tau, s, z, bhat })
     }
 }
 
@@ -342,6 +394,128 @@ mod tests {
         assert!(out.tau[0] > 0.0);
         assert!(out.tau[1].abs() < 1e-9);
         assert!(c.w_hat_norm() > 0.0);
+    }
+
+    fn limited(limit: [f64; 3]) -> Daftc<3, Otter> {
+        Daftc::new(
+            Otter::new(),
+            ControlGains::PAPER,
+            Feedforward::None,
+            RbfScales::usv(),
+            Some(SVector::from(limit)),
+            0.01,
+        )
+    }
+
+    /// The real Otter's limits (docs/models.md §8.5).
+    const OTTER: [f64; 3] = [239.4, 12.0, 73.6];
+
+    #[test]
+    fn limits_that_never_bind_leave_the_law_bit_for_bit_as_it_was() {
+        let mut free = controller(Feedforward::None);
+        let mut roomy = limited([1e9; 3]);
+        let z = SVector::<f64, 3>::zeros();
+        for k in 0..2000 {
+            let t = k as f64 * 0.01;
+            let err = FormationError {
+                e_eta: SVector::from([-2.0 * t.cos(), 0.5 * t.sin(), 0.1]),
+                e_v: SVector::from([0.3, -0.1 * t, 0.0]),
+                eta_ddot_d: z,
+            };
+            let eta = SVector::from([t, 0.0, 0.2 * t]);
+            let a = step(&mut free, &eta, &z, &err);
+            let b = step(&mut roomy, &eta, &z, &err);
+            assert_eq!(a, b, "tick {k}");
+            assert_eq!(a.z, a.s);
+        }
+        assert_eq!(roomy.zeta(), &z);
+        assert_eq!(free.w_hat_norm(), roomy.w_hat_norm());
+    }
+
+    #[test]
+    fn a_stalled_saturated_vehicle_does_not_wind_up_the_network() {
+        // A vehicle held 10 m behind and 4 m to port of its slot that does not move, whatever it
+        // commands: s stays at K e_η, far beyond what 12 N of sway and 239 N of surge can fix.
+        // The old law integrated s into Ŵ until the leakage balanced it (b̂ in the tens of kN);
+        // with the compensation the network learns only that the applied force does not move the
+        // vehicle, so b̂ settles at the size of what the actuators apply.
+        let mut c = limited(OTTER);
+        let z = SVector::<f64, 3>::zeros();
+        let err = FormationError {
+            e_eta: SVector::from([-10.0, -4.0, 0.0]),
+            e_v: z,
+            eta_ddot_d: z,
+        };
+        let mut worst = [0.0f64; 3];
+        let mut last = None;
+        for _ in 0..60_000 {
+            let out = step(&mut c, &z, &z, &err);
+            for i in 0..3 {
+                worst[i] = worst[i].max(out.bhat[i].abs());
+            }
+            last = Some(out);
+        }
+        let out = last.expect("stepped");
+        assert_eq!(
+            (out.tau[0], out.tau[1]),
+            (OTTER[0], OTTER[1]),
+            "still saturated"
+        );
+        assert!((out.s.norm() - 1.5 * 116f64.sqrt()).abs() < 1e-9);
+        for i in 0..3 {
+            assert!(
+                worst[i] <= 1.05 * OTTER[i],
+                "channel {i}: |b̂| reached {} against a limit of {}",
+                worst[i],
+                OTTER[i]
+            );
+        }
+        assert!(out.z.norm() < 0.05, "‖z‖ = {}", out.z.norm());
+    }
+
+    #[test]
+    fn once_the_saturation_ends_zeta_decays_at_the_loops_own_rate() {
+        // 300 N on every channel: 30 m off the slot saturates. No network (Γ_W = 0) and no robust
+        // term (K_r = 0), so that on the slot at rest the demand is exactly 0 and only ζ moves.
+        let mut c = Daftc::new(
+            Otter::new(),
+            ControlGains {
+                gamma_w: 0.0,
+                k_r: 0.0,
+                ..ControlGains::PAPER
+            },
+            Feedforward::None,
+            RbfScales::usv(),
+            Some(SVector::from([300.0; 3])),
+            0.01,
+        );
+        let z = SVector::<f64, 3>::zeros();
+        let far = FormationError {
+            e_eta: SVector::from([-30.0, -20.0, 0.0]),
+            e_v: z,
+            eta_ddot_d: z,
+        };
+        for _ in 0..300 {
+            step(&mut c, &z, &z, &far);
+        }
+        let start = *c.zeta();
+        assert!(start.norm() > 1.0, "saturated for 3 s: ζ = {start}");
+        // On the slot and at rest: ζ_k+1 = (1 − dt K_s) ζ_k exactly.
+        let on_slot = FormationError {
+            e_eta: z,
+            e_v: z,
+            eta_ddot_d: z,
+        };
+        for n in 1..=100 {
+            let out = step(&mut c, &z, &z, &on_slot);
+            assert!(
+                out.tau.iter().all(|t| t.abs() < 300.0),
+                "tick {n} saturated: {}",
+                out.tau
+            );
+            let want = start * 0.9f64.powi(n);
+            assert!((c.zeta() - want).norm() <= 1e-12 * start.norm(), "tick {n}");
+        }
     }
 
     #[test]

@@ -11,6 +11,7 @@ use shoal_protocol::{
 };
 
 use crate::controller::{ControlGains, Daftc, Feedforward, FormationError, RbfScales};
+use crate::crab::{CrabGuidance, heading_index};
 use crate::hold::{Reconstruction, extrapolate_leader, reconstruct};
 use crate::reference::wrap_angle;
 use crate::trigger::{DynamicTrigger, TriggerRule};
@@ -23,6 +24,30 @@ pub enum ReferenceMode {
     Leader,
     /// What C = L + B implies: the weighted disagreement with neighbours and the leader.
     Consensus,
+}
+
+/// How neighbours enter the consensus-mode error (docs/design.md §4.6 `control.consensus`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ConsensusForm {
+    /// Positions only, each neighbour's sample moved along with the receiver's own leader
+    /// estimate over the sample's age; the velocity reference and η̈_d from that leader estimate
+    /// alone. Nothing that arrives late is fed back as a velocity, so the loop is stable for any
+    /// delay (docs/design.md §4.6).
+    DelayRobust,
+    /// Every neighbour's reconstructed pose and velocity (with the hold its sample names) as
+    /// if it were the present state: the formulation before issue 13, kept for comparison; it
+    /// feeds neighbours' velocities back a delay late.
+    Reconstructed,
+}
+
+/// How a follower with actuator limits steers (docs/design.md §4.13 `control.crab`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum CrabMode {
+    /// Turn the heading reference by the integral line-of-sight crab angle (only with
+    /// `tau_max`).
+    Ilos,
+    /// Hold ψ₀ as a fully actuated vehicle would, whatever the limits.
+    None,
 }
 
 /// Everything a follower is configured with.
@@ -41,6 +66,10 @@ pub struct FollowerConfig {
     pub offsets: Vec<(u32, [f64; 3])>,
     /// Where the reference comes from (`control.reference`).
     pub reference: ReferenceMode,
+    /// How neighbours enter in consensus mode (`control.consensus`).
+    pub consensus: ConsensusForm,
+    /// How a follower with `tau_max` steers (`control.crab`).
+    pub crab: CrabMode,
     /// T_nb, s: in consensus mode a neighbour's sample (and b_i's direct leader broadcast) counts
     /// while younger than this.
     pub neighbor_timeout_s: f64,
@@ -91,7 +120,10 @@ impl Heard {
             if slot >= self.neighbours.len() || s.sender == self.own_id {
                 continue;
             }
-            if self.neighbours[slot].is_none_or(|h| s.seq > h.seq) {
+            // By time, not by seq: a restarted agent numbers its samples from 0 again, and by seq
+            // its neighbours would ignore it until it passed its old count. Links are FIFO, so
+            // t_sent only goes back across a restart.
+            if self.neighbours[slot].is_none_or(|h| s.t_sent > h.t_sent) {
                 self.neighbours[slot] = Some(*s);
             }
         }
@@ -104,6 +136,8 @@ struct FollowerCore<const N: usize, M: Dynamics<N>> {
     /// The hull's kinematics, for η̇ = J(η)ν.
     hull: M,
     controller: Daftc<N, M>,
+    /// The crab guidance of a vehicle with actuator limits (None without `tau_max`).
+    crab: Option<CrabGuidance>,
     trigger: DynamicTrigger,
     heard: Heard,
     /// δ per node id (position part; angles of δ are 0).
@@ -208,6 +242,8 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
         offsets[cfg.id as usize] = cfg.offset_ned_m;
         Self {
             hull,
+            crab: (tau_max.is_some() && cfg.crab == CrabMode::Ilos)
+                .then(|| CrabGuidance::new(cfg.dt)),
             controller: Daftc::new(nominal, cfg.gains, cfg.feedforward, scales, tau_max, cfg.dt),
             trigger: DynamicTrigger::new(cfg.trigger, cfg.dt),
             heard: Heard {
@@ -249,9 +285,14 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
             eta_dot_full[f] = eta_dot_n[i];
         }
 
-        let (tau, s_norm, kind, bhat) = match self.formation_error(t, &eta_n, &eta_dot_n) {
+        let mut reference = self.formation_error(t, &eta_n, &eta_dot_n);
+        if let (Some(err), Some(crab)) = (reference.as_mut(), self.crab.as_mut()) {
+            let psi = heading_index::<N>();
+            crab.turn(err, psi, eta_n[psi]);
+        }
+        let (tau, s_norm, z_norm, kind, bhat) = match reference {
             // Until a follower holds any reference it commands τ = 0.
-            None => ([0.0; 6], 0.0, TELEMETRY_WAITING, [0.0; 6]),
+            None => ([0.0; 6], 0.0, 0.0, TELEMETRY_WAITING, [0.0; 6]),
             Some(err) => {
                 let out = self
                     .controller
@@ -260,6 +301,7 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
                 (
                     native_of(&out.tau),
                     out.s.norm(),
+                    out.z.norm(),
                     TELEMETRY_DAFTC,
                     native_of(&out.bhat),
                 )
@@ -280,7 +322,10 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
                 &reconstruct(last, t),
             ),
         };
-        let decision = self.trigger.step(k, xi_sq, s_norm * s_norm);
+        // Eq. 17 reads the compensated error z, not s: the part of s a saturation holds large is
+        // not something more samples could reduce, and on ‖s‖² σ would sit at σ_min and the
+        // trigger fire every tick (docs/design.md §4.12). Without saturation z = s.
+        let decision = self.trigger.step(k, xi_sq, z_norm * z_norm);
         let sample = decision.triggered.then(|| {
             let sample = StateSample {
                 sender: id,
@@ -330,52 +375,121 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
             .then(|| extrapolate_leader(&heard.leader, t));
         match self.cfg.reference {
             ReferenceMode::Leader => Some(error_against(&leader?, eta, eta_dot, &delta_i, full)),
-            ReferenceMode::Consensus => {
-                let fresh = |sent: f64| t - sent < self.cfg.neighbor_timeout_s;
-                let mut sum = FormationError {
-                    e_eta: SVector::zeros(),
-                    e_v: SVector::zeros(),
-                    eta_ddot_d: SVector::zeros(),
-                };
-                let mut weight = 0.0;
-                for (j, heard_j) in heard.neighbours.iter().enumerate() {
-                    let Some(sample) = heard_j else { continue };
-                    if !fresh(sample.t_sent) {
-                        continue;
-                    }
-                    // (η_i − δ_i) − (η̂_j − δ_j), in the receiver's own DOFs.
-                    let r = reconstruct(sample, t);
-                    let delta_j = self.offsets.get(j).copied().unwrap_or([0.0; 3]);
-                    for (i, &f) in full.iter().enumerate() {
-                        if is_angle(f) {
-                            sum.e_eta[i] += wrap_angle(eta[i] - r.eta[f]);
-                        } else {
-                            sum.e_eta[i] += (eta[i] - delta_i[f]) - (r.eta[f] - delta_j[f]);
-                        }
-                        sum.e_v[i] += eta_dot[i] - r.eta_dot[f];
-                        sum.eta_ddot_d[i] += r.eta_ddot[f];
-                    }
-                    weight += 1.0;
+            ReferenceMode::Consensus => match self.cfg.consensus {
+                ConsensusForm::DelayRobust => {
+                    self.delay_robust_error(t, eta, eta_dot, &delta_i, leader.as_ref()?)
                 }
-                let direct = heard.leader_direct_t.is_some_and(fresh);
-                // Isolated for longer than the timeout: keep tracking the last leader estimate
-                // rather than fall back to τ = 0 and let the current carry the vehicle off.
-                if (direct || weight == 0.0)
-                    && let Some(lead) = &leader
-                {
-                    let e = error_against(lead, eta, eta_dot, &delta_i, full);
-                    sum.e_eta += e.e_eta;
-                    sum.e_v += e.e_v;
-                    sum.eta_ddot_d += e.eta_ddot_d;
-                    weight += 1.0;
+                ConsensusForm::Reconstructed => {
+                    self.reconstructed_error(t, eta, eta_dot, &delta_i, leader.as_ref())
                 }
-                (weight > 0.0).then(|| FormationError {
-                    e_eta: sum.e_eta / weight,
-                    e_v: sum.e_v / weight,
-                    eta_ddot_d: sum.eta_ddot_d / weight,
-                })
-            }
+            },
         }
+    }
+
+    /// Consensus on formation errors with delayed neighbours (docs/design.md §5.8): neighbour j's
+    /// sample S_j, sent at t_j, is moved along with the receiver's leader estimate L over its
+    /// age, ρ_j = S_j.η + η̂₀(t) − η̂₀(t_j), and only its pose enters; e_v and η̈_d come from L.
+    /// The own state is never delayed and every neighbour's is, which is the case consensus
+    /// holds for any delay (Moreau 2004; Atay 2013).
+    fn delay_robust_error(
+        &self,
+        t: f64,
+        eta: &SVector<f64, N>,
+        eta_dot: &SVector<f64, N>,
+        delta_i: &[f64; 3],
+        leader: &Reconstruction,
+    ) -> Option<FormationError<N>> {
+        let full = self.cfg.kind.full_index();
+        let heard = &self.heard;
+        let fresh = |sent: f64| t - sent < self.cfg.neighbor_timeout_s;
+        let own = error_against(leader, eta, eta_dot, delta_i, full);
+        let mut sum: SVector<f64, N> = SVector::zeros();
+        let mut weight = 0.0;
+        for (j, heard_j) in heard.neighbours.iter().enumerate() {
+            let Some(sample) = heard_j else { continue };
+            if !fresh(sample.t_sent) {
+                continue;
+            }
+            let then = extrapolate_leader(&heard.leader, sample.t_sent);
+            let delta_j = self.offsets.get(j).copied().unwrap_or([0.0; 3]);
+            for (i, &f) in full.iter().enumerate() {
+                let rho = sample.eta[f] + (leader.eta[f] - then.eta[f]);
+                sum[i] += if is_angle(f) {
+                    wrap_angle(eta[i] - rho)
+                } else {
+                    (eta[i] - delta_i[f]) - (rho - delta_j[f])
+                };
+            }
+            weight += 1.0;
+        }
+        let direct = heard.leader_direct_t.is_some_and(fresh);
+        if direct || weight == 0.0 {
+            sum += own.e_eta;
+            weight += 1.0;
+        }
+        Some(FormationError {
+            e_eta: sum / weight,
+            e_v: own.e_v,
+            eta_ddot_d: own.eta_ddot_d,
+        })
+    }
+
+    /// The consensus error before issue 13 (`control.consensus = "reconstructed"`): the
+    /// weighted disagreement with every neighbour's reconstruction, pose and velocity, and the
+    /// leader (docs/design.md §5.8).
+    fn reconstructed_error(
+        &self,
+        t: f64,
+        eta: &SVector<f64, N>,
+        eta_dot: &SVector<f64, N>,
+        delta_i: &[f64; 3],
+        leader: Option<&Reconstruction>,
+    ) -> Option<FormationError<N>> {
+        let full = self.cfg.kind.full_index();
+        let heard = &self.heard;
+        let fresh = |sent: f64| t - sent < self.cfg.neighbor_timeout_s;
+        let mut sum = FormationError {
+            e_eta: SVector::zeros(),
+            e_v: SVector::zeros(),
+            eta_ddot_d: SVector::zeros(),
+        };
+        let mut weight = 0.0;
+        for (j, heard_j) in heard.neighbours.iter().enumerate() {
+            let Some(sample) = heard_j else { continue };
+            if !fresh(sample.t_sent) {
+                continue;
+            }
+            // (η_i − δ_i) − (η̂_j − δ_j), in the receiver's own DOFs.
+            let r = reconstruct(sample, t);
+            let delta_j = self.offsets.get(j).copied().unwrap_or([0.0; 3]);
+            for (i, &f) in full.iter().enumerate() {
+                if is_angle(f) {
+                    sum.e_eta[i] += wrap_angle(eta[i] - r.eta[f]);
+                } else {
+                    sum.e_eta[i] += (eta[i] - delta_i[f]) - (r.eta[f] - delta_j[f]);
+                }
+                sum.e_v[i] += eta_dot[i] - r.eta_dot[f];
+                sum.eta_ddot_d[i] += r.eta_ddot[f];
+            }
+            weight += 1.0;
+        }
+        let direct = heard.leader_direct_t.is_some_and(fresh);
+        // Isolated for longer than the timeout: keep tracking the last leader estimate rather
+        // than fall back to τ = 0 and let the current carry the vehicle off.
+        if (direct || weight == 0.0)
+            && let Some(lead) = leader
+        {
+            let e = error_against(lead, eta, eta_dot, delta_i, full);
+            sum.e_eta += e.e_eta;
+            sum.e_v += e.e_v;
+            sum.eta_ddot_d += e.eta_ddot_d;
+            weight += 1.0;
+        }
+        (weight > 0.0).then(|| FormationError {
+            e_eta: sum.e_eta / weight,
+            e_v: sum.e_v / weight,
+            eta_ddot_d: sum.eta_ddot_d / weight,
+        })
     }
 }
 
@@ -424,4 +538,142 @@ fn weighted_gap(
         sum += weights[f] * d * d + weights[6 + f] * v * v;
     }
     sum
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::leader::LeaderAgent;
+    use crate::reference::{LeaderPath, LeaderReference};
+    use crate::trigger::TriggerRule;
+    use shoal_plant::{PlantConfig, PlantCore, PlantVehicle, RealActuators};
+    use shoal_protocol::FaultSchedule;
+
+    const DT: f64 = 0.01;
+
+    fn auv(tau_max: Option<Vec<f64>>) -> FollowerConfig {
+        let offset = [-10.0, 0.0, 5.0];
+        FollowerConfig {
+            id: 1,
+            dt: DT,
+            kind: VehicleKind::Auv,
+            offset_ned_m: offset,
+            offsets: vec![(0, [0.0; 3]), (1, offset)],
+            reference: ReferenceMode::Leader,
+            consensus: ConsensusForm::DelayRobust,
+            crab: CrabMode::Ilos,
+            neighbor_timeout_s: 5.0,
+            feedforward: Feedforward::Nominal,
+            gains: ControlGains::PAPER,
+            nominal_model_error: 0.0,
+            tau_max,
+            trigger: TriggerRule::Dynamic {
+                alpha: 0.5,
+                beta: 1.0,
+                gamma: 5.0,
+                sigma0: 10.0,
+                sigma_min: 0.001,
+            },
+            hold: Hold::Formation,
+            trigger_weights: [1.0; 12],
+        }
+    }
+
+    /// One follower in closed loop with its plant (the plant saturating at the same limits) and
+    /// a leader on a straight line north, every broadcast delivered at once. Starts `behind_m`
+    /// behind its slot at `u0`. Returns every tick's output.
+    fn closed_loop(
+        cfg: FollowerConfig,
+        speed_mps: f64,
+        behind_m: f64,
+        u0: f64,
+        ticks: u64,
+    ) -> Vec<AgentOutput> {
+        let tau_max = cfg.tau_max.as_ref().map(|t| {
+            let mut l = [f64::INFINITY; 6];
+            l[..t.len()].copy_from_slice(t);
+            l
+        });
+        let h = cfg.offset_ned_m;
+        let mut plant = PlantCore::new(PlantConfig {
+            dt: DT,
+            current_ned_mps: [0.0; 3],
+            vehicles: vec![PlantVehicle {
+                id: 1,
+                kind: cfg.kind,
+                buoyancy_ratio: 1.0,
+                eta0: [h[0] - behind_m, h[1], h[2], 0.0, 0.0, 0.0],
+                nu0: [u0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                tau_max,
+            }],
+            faults: FaultSchedule::default(),
+        })
+        .expect("plant");
+        let path = LeaderPath::Line {
+            speed_mps,
+            heading_rad: 0.0,
+            start_ned_m: [0.0; 3],
+        };
+        let mut leader = LeaderAgent::new(LeaderReference::new(path), DT, 10);
+        let mut follower = Follower::new(cfg);
+        let mut out = Vec::new();
+        let mut act = [[0.0; 6]];
+        for k in 0..ticks {
+            let deliveries: Vec<Delivery> = leader
+                .step(k)
+                .map(|sample| Delivery {
+                    to: 1,
+                    from: 0,
+                    arrival_t: k as f64 * DT,
+                    sample,
+                })
+                .into_iter()
+                .collect();
+            let state = plant.states()[0];
+            let o = follower
+                .step(k, &state.eta, &state.nu, &deliveries)
+                .expect("finite");
+            plant.step(&[o.tau], &mut act).expect("finite");
+            out.push(o);
+        }
+        out
+    }
+
+    #[test]
+    fn under_saturation_the_trigger_trades_samples_for_error_instead_of_storming() {
+        // The leader runs at 3 m/s, beyond the 2.47 m/s a REMUS 100 reaches at its real surge
+        // limit: the AUV falls behind at about 0.5 m/s and ‖s‖ grows without bound. On ‖s‖² eq. 17
+        // would hold σ at σ_min = 0.001 and the trigger would fire whenever ξ passes 3 cm,
+        // about every 0.06 s. On ‖z‖² σ stays near γ/α = 10 and a sample goes out each time the
+        // sampled error is ~3 m out of date.
+        let real = RealActuators::of(VehicleKind::Auv).tau_max.to_vec();
+        let out = closed_loop(auv(Some(real)), 3.0, 0.0, 2.47, 6000);
+        let late = &out[1000..];
+        let s_min = late
+            .iter()
+            .map(|o| o.telemetry.s_norm)
+            .fold(f64::INFINITY, f64::min);
+        assert!(s_min > 1.0, "the AUV keeps up after all: ‖s‖ ≥ {s_min}");
+        let sigma_min = late
+            .iter()
+            .map(|o| o.telemetry.sigma)
+            .fold(f64::INFINITY, f64::min);
+        let triggers = out.iter().filter(|o| o.sample.is_some()).count();
+        assert!(sigma_min > 5.0, "σ fell to {sigma_min}");
+        // Measured 23 (the t = 0 sample and one about every 2.7 s); on ‖s‖² it would be one
+        // every few ticks. The bound leaves 2 samples for changes of the transient.
+        assert!(triggers <= 25, "{triggers} samples in 60 s");
+    }
+
+    #[test]
+    fn without_limits_a_large_error_still_lowers_the_threshold_as_in_the_paper() {
+        // Without tau_max, starting 10 m behind the slot (‖s‖ = 15 m/s): the AUV catches up with
+        // kilonewtons, and while ‖s‖ is large eq. 17 drives σ down to its floor, as in the paper.
+        let out = closed_loop(auv(None), 3.0, 10.0, 3.0, 500);
+        let sigma_min = out
+            .iter()
+            .map(|o| o.telemetry.sigma)
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(sigma_min, 0.001);
+    }
 }

@@ -8,6 +8,7 @@
 //! it builds, and the leader reference the recorder evaluates ([`LeaderReference`]).
 
 mod controller;
+mod crab;
 mod follower;
 mod hold;
 mod leader;
@@ -19,7 +20,7 @@ mod trigger;
 use shoal_protocol::{AgentTelemetry, Delivery, Dof6, StateSample, VehicleState};
 
 pub use controller::{ControlGains, Feedforward};
-pub use follower::{FollowerConfig, ReferenceMode};
+pub use follower::{ConsensusForm, CrabMode, FollowerConfig, ReferenceMode};
 pub use reference::{LeaderPath, LeaderReference, LeaderState};
 pub use spec::AgentSpec;
 pub use trigger::TriggerRule;

@@ -28,6 +28,9 @@ pub struct Member {
     pub role: Role,
     /// h_i, for closed-loop followers (and open-loop vehicles that declare one).
     pub offset_ned_m: Option<[f64; 3]>,
+    /// The actuator limits the plant enforces, |τ_i| ≤ tau_max_i, one per DOF in native layout
+    /// (None: no limit); the recorder counts the time each channel spends at its limit.
+    pub tau_max: Option<Vec<f64>>,
 }
 
 /// The leader first, then every vehicle by ascending id.

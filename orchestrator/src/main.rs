@@ -265,8 +265,9 @@ fn main() -> ExitCode {
         Command::Check { scenario } => match Scenario::load(&scenario) {
             Ok(sc) => {
                 out!("{}", sc.summary());
-                for n in checks::before_run(&sc) {
-                    out!("note: {n}");
+                // The plausibility notes and the feasibility verdict, as a run prints them.
+                for note in checks::before_run(&sc) {
+                    out!("note: {note}");
                 }
                 out!("ok: {} is valid", scenario.display());
                 ExitCode::SUCCESS

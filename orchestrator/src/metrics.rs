@@ -25,7 +25,39 @@ pub(crate) struct FollowerMetrics {
     pub bhat_final: Vec<f64>,
     /// max |τ| per channel over the run.
     pub tau_peak: Vec<f64>,
+    /// max |b̂| per channel over the run (0 before the first controller tick).
+    #[serde(default)]
+    pub bhat_peak: Vec<f64>,
+    /// Per channel, the time the command spent at its `tau_max` (|τ_i| ≥ tau_max_i), s; None
+    /// without limits.
+    #[serde(default)]
+    pub saturated_s: Option<Vec<f64>>,
     pub crashed_at_s: Option<f64>,
+}
+
+/// A channel a follower's slot on the leader's path needs more of than the vehicle's limit
+/// gives (`checks::feasibility`, before the run).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Shortfall {
+    pub vehicle: u32,
+    pub name: String,
+    pub channel: String,
+    /// The largest command the motion on the slot needs from the channel, N or N·m: |τ| where
+    /// the channel is healthy; |τ − b|/λ under an actuator fault (what must be commanded so that
+    /// λ·τ + b gives the need).
+    pub needed: f64,
+    /// The vehicle's `tau_max` of the channel.
+    pub limit: f64,
+    /// When the need peaks, s.
+    pub at_s: f64,
+    /// The first instant the need exceeds what the channel gives, s (a fault's start when a
+    /// fault makes the difference).
+    pub first_s: f64,
+    /// The share of the run during which the need exceeds the limit.
+    pub share: f64,
+    /// The channel's velocity through the water at the peak (u_r, v_r, w_r in m/s; p, q, r in
+    /// rad/s): the speed, turn rate or depth rate the path asks for.
+    pub motion: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -110,6 +142,9 @@ pub(crate) struct Metrics {
     /// and after it.
     #[serde(default)]
     pub notes: Vec<String>,
+    /// The feasibility verdict: every channel whose limit the leader's path exceeds.
+    #[serde(default)]
+    pub feasibility: Vec<Shortfall>,
     pub trace_digest: String,
 }
 

@@ -3,8 +3,8 @@
 //! its children, so no child re-parses a file or redraws a random state.
 
 use shoal_agents::{
-    AgentSpec, ControlGains, Feedforward, FollowerConfig, LeaderReference, ReferenceMode,
-    TriggerRule,
+    AgentSpec, ConsensusForm, ControlGains, CrabMode, Feedforward, FollowerConfig, LeaderReference,
+    ReferenceMode, TriggerRule,
 };
 use shoal_channel::ChannelConfig;
 use shoal_engine::{Member, Role, Roster, RunPlan};
@@ -77,6 +77,7 @@ pub(crate) fn build(sc: &Scenario) -> RunPlan {
         kind: VehicleKind::Usv,
         role: Role::Leader,
         offset_ned_m: Some([0.0; 3]),
+        tau_max: None,
     }];
     let mut plant_vehicles = Vec::new();
     let mut agents = vec![AgentSpec::Leader {
@@ -105,6 +106,7 @@ pub(crate) fn build(sc: &Scenario) -> RunPlan {
             kind: v.kind,
             role,
             offset_ned_m: v.offset_ned_m,
+            tau_max: v.tau_max.clone(),
         });
         let (eta0, nu0) = initial_state(sc.seed, v, &leader0);
         plant_vehicles.push(PlantVehicle {
@@ -113,6 +115,11 @@ pub(crate) fn build(sc: &Scenario) -> RunPlan {
             buoyancy_ratio: v.buoyancy_ratio.unwrap_or(1.0),
             eta0,
             nu0,
+            tau_max: v.tau_max.as_ref().map(|t| {
+                let mut limit = [f64::INFINITY; 6];
+                limit[..t.len()].copy_from_slice(t);
+                limit
+            }),
         });
         if v.is_daftc() {
             agents.push(AgentSpec::Follower(Box::new(follower_config(
@@ -190,6 +197,14 @@ fn follower_config(
         reference: match c.reference {
             scenario::Reference::Leader => ReferenceMode::Leader,
             scenario::Reference::Consensus => ReferenceMode::Consensus,
+        },
+        consensus: match c.consensus {
+            scenario::Consensus::DelayRobust => ConsensusForm::DelayRobust,
+            scenario::Consensus::Reconstructed => ConsensusForm::Reconstructed,
+        },
+        crab: match c.crab {
+            scenario::Crab::Ilos => CrabMode::Ilos,
+            scenario::Crab::None => CrabMode::None,
         },
         neighbor_timeout_s: c.neighbor_timeout_s,
         feedforward: match c.feedforward {

@@ -376,6 +376,7 @@ pub(crate) fn assemble_metrics(
         communication,
         wakeups: None,
         notes: Vec::new(),
+        feasibility: crate::checks::feasibility(sc),
         trace_digest,
     }
 }

@@ -52,6 +52,7 @@ fn main() {
         buoyancy_ratio: 1.0,
         eta0: [0.0; 6],
         nu0: [0.0; 6],
+        tau_max: None,
     };
     let mut plant = PlantCore::new(PlantConfig {
         dt: 0.01,

@@ -15,7 +15,7 @@ mod model;
 mod plant_core;
 mod rk4;
 
-pub use limits::RealActuators;
+pub use limits::{RealActuators, RequiredForce, required_force};
 pub use model::{Dynamics, Otter, Remus100, Singularity};
 pub use plant_core::{PlantConfig, PlantCore, PlantError, PlantVehicle};
 pub use rk4::rk4_step;

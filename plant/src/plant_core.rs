@@ -27,6 +27,12 @@ pub struct PlantVehicle {
     pub eta0: Dof6,
     /// ν at t = 0, body velocity over ground (m/s, rad/s); entries past the DOFs must be 0.
     pub nu0: Dof6,
+    /// What the vehicle's actuators can give, |τ_i| ≤ tau_max_i per channel, native layout (N,
+    /// N·m; `f64::INFINITY` leaves a channel unlimited, entries past the DOFs are ignored). The
+    /// plant saturates whatever command it receives – a built-in agent's or an external one's –
+    /// before the actuator faults act: τ_act = Λ sat(τ) + b. None: no limit (the paper's
+    /// assumption).
+    pub tau_max: Option<Dof6>,
 }
 
 /// Everything the plant needs for a run; crosses to the plant process with bincode.
@@ -81,6 +87,7 @@ struct Vehicle {
     id: u32,
     body: Body,
     faults: VehicleFaults,
+    tau_max: Option<Dof6>,
 }
 
 /// The plant state machine. `states()` are at t_k for k = `tick()`.
@@ -158,12 +165,22 @@ impl PlantCore {
                     Body::Remus100(Remus100::new(v.buoyancy_ratio))
                 }
             };
+            if let Some(limit) = &v.tau_max
+                && let Some(bad) = limit[..dof].iter().find(|&&l| l.is_nan() || l <= 0.0)
+            {
+                return Err(config(format!(
+                    "vehicle {}: tau_max {limit:?} has {bad}; every limit must be positive \
+                     (infinity for none)",
+                    v.id
+                )));
+            }
             let faults = VehicleFaults::new(v.id, dof, cfg.dt, &cfg.faults.faults)
                 .map_err(|e| config(e.to_string()))?;
             vehicles.push(Vehicle {
                 id: v.id,
                 body,
                 faults,
+                tau_max: v.tau_max,
             });
             states.push(VehicleState {
                 id: v.id,
@@ -203,8 +220,9 @@ impl PlantCore {
         &self.states
     }
 
-    /// Apply the actuator faults at t_k to `commands` (one τ per vehicle, native layout), write
-    /// τ_act per vehicle, RK4-integrate every vehicle over [t_k, t_k+1), advance to k+1.
+    /// Saturate `commands` (one τ per vehicle, native layout) at each vehicle's `tau_max`, apply
+    /// the actuator faults at t_k, write τ_act per vehicle, RK4-integrate every vehicle over
+    /// [t_k, t_k+1), advance to k+1.
     ///
     /// Entries of a command past the vehicle's DOFs are ignored. On an error no state changes and
     /// the tick does not advance (`tau_act` is still written).
@@ -227,7 +245,12 @@ impl PlantCore {
             } else {
                 vehicle.faults.state_at(self.k)
             };
-            tau_act[i] = act.apply(&commands[i], dof);
+            tau_act[i] = match &vehicle.tau_max {
+                // Saturation acts on the command, the fault on what the actuator then gives: a
+                // thruster at 75 % effectiveness delivers 75 % of its saturated thrust.
+                Some(limit) => act.apply(&saturate(&commands[i], limit, dof), dof),
+                None => act.apply(&commands[i], dof),
+            };
             let stepped = match &vehicle.body {
                 Body::Otter(m) => integrate::<3, _>(m, state, &tau_act[i], &v_c, self.dt),
                 Body::Remus100(m) => integrate::<6, _>(m, state, &tau_act[i], &v_c, self.dt),
@@ -247,6 +270,30 @@ impl PlantCore {
         std::mem::swap(&mut self.states, &mut self.next);
         self.k += 1;
         Ok(())
+    }
+
+    /// What vehicle `index`'s actuators can give at tick k, per native channel: the range
+    /// [lo, hi] of τ_act = λ sat(τ) + b over every command (±∞ without `tau_max`; a single point
+    /// for a stuck channel). None past the last vehicle. The feasibility verdict compares a
+    /// path's needs with it, faults included.
+    pub fn actuator_range(&self, index: usize, k: u64) -> Option<[[f64; 2]; 6]> {
+        let v = self.vehicles.get(index)?;
+        let act = if v.faults.is_empty() {
+            crate::faults::ActuatorState::HEALTHY
+        } else {
+            v.faults.state_at(k)
+        };
+        let mut out = [[0.0; 2]; 6];
+        for (i, range) in out.iter_mut().enumerate() {
+            *range = match act.stuck[i] {
+                Some(x) => [x, x],
+                None => {
+                    let reach = act.lambda[i] * v.tau_max.map_or(f64::INFINITY, |t| t[i]);
+                    [act.bias[i] - reach, act.bias[i] + reach]
+                }
+            };
+        }
+        Some(out)
     }
 
     /// Adds a live fault (start_tick normally in the future). It ranks after every fault already
@@ -275,6 +322,15 @@ impl PlantCore {
             .add(&fault)
             .map_err(|e| config(e.to_string()))
     }
+}
+
+/// sat(τ): each channel clamped to [−tau_max_i, tau_max_i] (a NaN stays NaN and fails the step).
+fn saturate(tau: &Dof6, limit: &Dof6, dof: usize) -> Dof6 {
+    let mut out = *tau;
+    for i in 0..dof {
+        out[i] = tau[i].clamp(-limit[i], limit[i]);
+    }
+    out
 }
 
 /// One RK4 step of an N-DOF vehicle on the native Dof6 layout.

@@ -16,6 +16,7 @@ fn usv(id: u32) -> PlantVehicle {
         buoyancy_ratio: 1.0,
         eta0: [1.0, 2.0, 0.3, 0.0, 0.0, 0.0],
         nu0: [0.5, 0.1, 0.02, 0.0, 0.0, 0.0],
+        tau_max: None,
     }
 }
 
@@ -26,6 +27,7 @@ fn auv(id: u32) -> PlantVehicle {
         buoyancy_ratio: 1.0,
         eta0: [-3.0, 4.0, 20.0, 0.05, -0.04, 1.2],
         nu0: [1.0, 0.1, -0.05, 0.02, 0.01, -0.03],
+        tau_max: None,
     }
 }
 
@@ -149,6 +151,15 @@ fn configuration_errors() {
         bad(config(vec![v], vec![])),
         "initial pitch at the singularity"
     );
+    for limit in [0.0, -5.0, f64::NAN] {
+        let mut v = usv(1);
+        v.tau_max = Some([240.0, limit, 74.0, 0.0, 0.0, 0.0]);
+        assert!(bad(config(vec![v], vec![])), "tau_max entry {limit}");
+    }
+    let mut v = usv(1);
+    // Past the DOFs nothing is read; infinity leaves a channel without a limit.
+    v.tau_max = Some([240.0, f64::INFINITY, 74.0, 0.0, -1.0, f64::NAN]);
+    assert!(PlantCore::new(config(vec![v], vec![])).is_ok());
     let yaw_on_usv_index_5 = FaultAction::Bias {
         vehicle: 1,
         actuator: 5,
@@ -227,6 +238,54 @@ fn effectiveness_and_bias_at_the_right_ticks() {
         assert_eq!(&t[1][1..3], &[1.0, 1.0]);
         let want_yaw = if (51..70).contains(&k) { 7.0 } else { 2.0 };
         assert_eq!(t[2][5], want_yaw, "AUV 4 yaw at tick {k}");
+    }
+}
+
+#[test]
+fn the_plant_saturates_any_command_before_the_faults_act() {
+    // An external agent may send anything: the plant gives at most tau_max per channel, and an
+    // effectiveness fault scales what the saturated actuator gives; a bias adds on top.
+    let faults = vec![
+        scheduled(
+            0,
+            0.0,
+            None,
+            FaultAction::Effectiveness {
+                vehicle: 1,
+                actuator: 0,
+                value: 0.75,
+            },
+        ),
+        scheduled(
+            1,
+            0.0,
+            None,
+            FaultAction::Bias {
+                vehicle: 3,
+                actuator: 5,
+                value: 5.0,
+            },
+        ),
+    ];
+    let mut limited_usv = usv(1);
+    limited_usv.tau_max = Some([239.4, 12.0, 73.6, 0.0, 0.0, 0.0]);
+    let mut limited_auv = auv(3);
+    limited_auv.tau_max = Some([41.2, 5.6, 7.8, 0.3, 6.25, 4.47]);
+    let mut plant = PlantCore::new(config(vec![limited_usv, usv(2), limited_auv], faults)).unwrap();
+    let commands = [
+        [46_000.0, -14_000.0, 10.0, 0.0, 0.0, 0.0],
+        [46_000.0, -14_000.0, 10.0, 0.0, 0.0, 0.0],
+        [-100.0, 3.0, 8.0, -0.5, 6.25, -10.0],
+    ];
+    let log = drive(&mut plant, &commands, 3);
+    for t in &log {
+        assert_eq!(&t[0][..3], &[0.75 * 239.4, -12.0, 10.0]);
+        assert_eq!(
+            &t[1][..3],
+            &[46_000.0, -14_000.0, 10.0],
+            "no limit, no clamp"
+        );
+        assert_eq!(t[2], [-41.2, 3.0, 7.8, -0.3, 6.25, -4.47 + 5.0]);
     }
 }
 

@@ -14,6 +14,7 @@ fn steady_surge(kind: VehicleKind) -> f64 {
             buoyancy_ratio: 1.0,
             eta0: [0.0; 6],
             nu0: [0.0; 6],
+            tau_max: None,
         }],
         faults: FaultSchedule::default(),
     })
@@ -48,4 +49,66 @@ fn the_surge_limit_gives_the_documented_top_speed() {
             "{kind:?}: {u:.5} m/s measured, {documented} m/s documented"
         );
     }
+}
+
+#[test]
+fn required_force_is_the_inverse_of_the_model() {
+    // A turning, sinking, accelerating motion in a current: the force it needs, fed forward
+    // through the model, gives back the prescribed acceleration.
+    use nalgebra::{SVector, Vector3};
+    use shoal_plant::{Dynamics, Otter, Remus100, required_force};
+    let v_c = [0.3, -0.1, 0.05];
+    let eta = [10.0, -4.0, 20.0, 0.05, -0.1, 0.7];
+    let eta_dot = [1.6, 1.1, 0.2, 0.01, -0.02, 0.04];
+    let eta_ddot = [0.05, -0.03, 0.01, 0.0, 0.002, -0.004];
+    fn check<const N: usize, M: Dynamics<N>>(
+        m: &M,
+        eta: &[f64],
+        eta_dot: &[f64],
+        eta_ddot: &[f64],
+        tau: &[f64],
+        v_c: [f64; 3],
+    ) {
+        let v = |x: &[f64]| SVector::<f64, N>::from_fn(|i, _| x[i]);
+        let eta = v(eta);
+        let nu = m.kinematics_inverse(&eta).expect("regular") * v(eta_dot);
+        let (_, nu_dot) = m
+            .derivative(&eta, &nu, &v(tau), &Vector3::from(v_c))
+            .expect("regular");
+        let back = m.kinematics(&eta).expect("regular") * nu_dot
+            + m.kinematics_rate_times(&eta, &nu).expect("regular");
+        assert!((back - v(eta_ddot)).norm() < 1e-9, "{back} vs {eta_ddot:?}");
+    }
+    let auv = required_force(VehicleKind::Auv, 1.01, &eta, &eta_dot, &eta_ddot, v_c).expect("ok");
+    check(
+        &Remus100::new(1.01),
+        &eta,
+        &eta_dot,
+        &eta_ddot,
+        &auv.tau,
+        v_c,
+    );
+    let pick = |x: &[f64; 6]| [x[0], x[1], x[5], 0.0, 0.0, 0.0];
+    let (e, d, dd) = (pick(&eta), pick(&eta_dot), pick(&eta_ddot));
+    let usv = required_force(VehicleKind::Usv, 1.0, &e, &d, &dd, v_c).expect("ok");
+    check(&Otter::new(), &e, &d, &dd, &usv.tau, v_c);
+    assert_eq!(&usv.tau[3..], &[0.0; 3]);
+    // In still water on a straight line at constant speed the need is the surge drag alone.
+    let line = required_force(
+        VehicleKind::Auv,
+        1.0,
+        &[0.0, 0.0, 20.0, 0.0, 0.0, 0.0],
+        &[1.5, 0.0, 0.0, 0.0, 0.0, 0.0],
+        &[0.0; 6],
+        [0.0; 3],
+    )
+    .expect("ok");
+    let drag = 1.59341467846 * 1.5 + 6.10891016711 * 1.5 * 1.5;
+    assert!((line.tau[0] - drag).abs() < 1e-9, "{:?}", line.tau);
+    assert!(
+        line.tau[1..].iter().all(|t| t.abs() < 1e-12),
+        "{:?}",
+        line.tau
+    );
+    assert_eq!(line.nu_r[0], 1.5);
 }

@@ -2,7 +2,8 @@
 //! above this crate).
 
 use shoal_agents::{
-    AgentSpec, ControlGains, Feedforward, FollowerConfig, LeaderPath, ReferenceMode, TriggerRule,
+    AgentSpec, ConsensusForm, ControlGains, CrabMode, Feedforward, FollowerConfig, LeaderPath,
+    ReferenceMode, TriggerRule,
 };
 use shoal_channel::{ChannelConfig, ChannelNode, Medium};
 use shoal_engine::{Member, Role, Roster, RunPlan};
@@ -18,6 +19,7 @@ pub(crate) fn small_plan() -> RunPlan {
         kind: VehicleKind::Usv,
         role,
         offset_ned_m: Some([-10.0 * id as f64, 0.0, 0.0]),
+        tau_max: None,
     };
     let vehicle = |id: u32| PlantVehicle {
         id,
@@ -25,6 +27,7 @@ pub(crate) fn small_plan() -> RunPlan {
         buoyancy_ratio: 1.0,
         eta0: [-10.0 * id as f64, 0.0, 0.0, 0.0, 0.0, 0.0],
         nu0: [0.0; 6],
+        tau_max: None,
     };
     let path = LeaderPath::Line {
         speed_mps: 1.0,
@@ -38,6 +41,8 @@ pub(crate) fn small_plan() -> RunPlan {
         offset_ned_m: [-10.0, 0.0, 0.0],
         offsets: vec![(0, [0.0; 3]), (1, [-10.0, 0.0, 0.0])],
         reference: ReferenceMode::Leader,
+        consensus: ConsensusForm::DelayRobust,
+        crab: CrabMode::Ilos,
         neighbor_timeout_s: 5.0,
         feedforward: Feedforward::Nominal,
         gains: ControlGains::PAPER,

@@ -13,7 +13,7 @@ use sha2::{Digest, Sha256};
 use shoal_tests::{describe, metrics, repo_path, shoal};
 
 /// (scenario, trace_digest, sha256 of trajectory.csv, sha256 of events.csv).
-const GOLDEN: [(&str, &str, &str, &str); 5] = [
+const GOLDEN: [(&str, &str, &str, &str); 6] = [
     (
         "paper",
         "eaad75d63bb23c4f94835c2cd6c76e25f6d50380fe788c25cb7d1da22129cdf8",
@@ -22,9 +22,9 @@ const GOLDEN: [(&str, &str, &str, &str); 5] = [
     ),
     (
         "scenarios/line-periodic-baseline.toml",
-        "0775508226c0e0cd0314352e0ea0f44a02e79cb01235c77d6d6696c03d119aa4",
-        "4b0fa8b6efdabb017f8b51da58d3e464985dcea2f67134c51c1f29236addd8aa",
-        "c7bde97ffc1dc2ebd112b284c8238c3c6a242395ac3dfc30b74acd6f9805c2ac",
+        "cf452dc5987c062475f4aadeba27eb88c86d3df328a1e76f5cb1e7b912e41937",
+        "09911bd59bfb6cf0d44e402cbe134192b6f6a282629e1aed4f103dee6bfdc846",
+        "82bd203b34345b364cac3409d5d510587fb13f6c7217cdc613f04f6c515ef7b6",
     ),
     (
         "scenarios/open-loop-manoeuvre.toml",
@@ -33,10 +33,16 @@ const GOLDEN: [(&str, &str, &str, &str); 5] = [
         "720555faa49bf105d91f7ef2db91d9479c38eb5a4df72511778a55de6e794a33",
     ),
     (
+        "scenarios/paper-thrust-limited.toml",
+        "169f64eff293b94917469d1734a8af1664f975e7a0eea8bf41a233ad7c6a593a",
+        "bbf932ab6eb07153aa564a7164bc72247e3c5f938ea77c8ec846dd21310960c0",
+        "9d680787e7b05d89e68ae809f31cc7a0114d5b865f24861004a891219c73c971",
+    ),
+    (
         "scenarios/swarm8-consensus-circle.toml",
-        "91910384aa9002ff47e14c8ffdac5cbf3d574e4ce906b8f413d61760cf0dc10a",
-        "22aa6f713919d98e53246cfe075dd2fe85ef2ef88c76e2771c04c1f543598f56",
-        "cece6a3bf42407a52b49ba7c3ceafb1bf73ec4698dedf19b9563f7bd95bf5083",
+        "e5c4d87ec74574588a87dab6f80bfe6d6e00ec1ceca285234a720b5cac63f01d",
+        "eb4f022c6234ddfe04fa5d46091207a0643bda70b46e871b2decbf7108c2ef16",
+        "903666d050ce996fbc82fcf86391aac35d082482b3725523368524b74e71f50f",
     ),
     (
         "scenarios/waypoints-leader.toml",

@@ -1,9 +1,11 @@
 //! `shoal reproduce --seeds 1..20`: the documented study behind `docs/reproduction.md`, written by
-//! this command, never by hand. Four sweeps on the inline engine (all cores, metrics only):
-//! the paper scenario over every seed (Table 2 as mean ± sd); every trigger and hold in both
-//! reference modes; a sweep of the DETM parameters (α, γ, σ_min) in consensus mode, where the
-//! samples enter the control law; and two probes of the paper scenario (no nominal feed-forward;
-//! no current).
+//! this command, never by hand. Sweeps on the inline engine (all cores, metrics only): the paper
+//! scenario over every seed (Table 2 as mean ± sd); the paper scenario with the real actuator
+//! limits (`scenarios/paper-thrust-limited.toml`, with and without crab guidance); consensus
+//! mode in its delay-robust and its reconstructed form with every hold, on the paper scenario
+//! and on the sparse swarm8 scenario; every trigger and hold in both reference modes; a sweep of
+//! the DETM parameters (α, γ, σ_min) in consensus mode, where the samples enter the control law;
+//! and two probes of the paper scenario (no nominal feed-forward; no current).
 
 use std::fmt::Write as _;
 
@@ -25,6 +27,12 @@ pub(crate) struct StudyResults {
     /// The DETM grid of `sparse_axes` on the sparse swarm8 scenario.
     pub sparse: Vec<SweepRun>,
     pub probes: Vec<SweepRun>,
+    /// `paper-thrust-limited` as written and with `limited_settings`.
+    pub limited: Vec<SweepRun>,
+    /// `consensus_settings` on the paper scenario.
+    pub consensus_paper: Vec<SweepRun>,
+    /// `consensus_settings` on the sparse swarm8 scenario.
+    pub consensus_sparse: Vec<SweepRun>,
 }
 
 fn set(pairs: &[(&str, &str)]) -> Setting {
@@ -100,6 +108,38 @@ pub(crate) fn sparse_axes() -> Vec<Axis> {
     ]
 }
 
+/// The paper scenario with the real vehicles' actuator limits.
+pub(crate) const LIMITED_SCENARIO: &str = "scenarios/paper-thrust-limited.toml";
+
+pub(crate) fn limited_scenario() -> Result<Scenario, String> {
+    Scenario::from_toml_str(
+        include_str!("../../../scenarios/paper-thrust-limited.toml"),
+        LIMITED_SCENARIO,
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// The limited scenario as written, and without crab guidance (the heading held at ψ₀ as a fully
+/// actuated vehicle would).
+pub(crate) fn limited_settings() -> Vec<Setting> {
+    vec![Vec::new(), set(&[("control.crab", "none")])]
+}
+
+/// Consensus mode in both forms with the dynamic trigger and every hold.
+pub(crate) fn consensus_settings() -> Vec<Setting> {
+    let mut out = Vec::new();
+    for form in ["delay_robust", "reconstructed"] {
+        for hold in ["zoh", "predictive", "formation"] {
+            out.push(set(&[
+                ("control.reference", "consensus"),
+                ("control.consensus", form),
+                ("trigger.hold", hold),
+            ]));
+        }
+    }
+    out
+}
+
 pub(crate) fn probe_settings() -> Vec<Setting> {
     vec![
         set(&[("control.feedforward", "none")]),
@@ -115,6 +155,7 @@ pub(crate) fn run_study(
 ) -> Result<StudyResults, String> {
     let paper = Scenario::paper().map_err(|e| e.to_string())?;
     let sparse = sparse_scenario()?;
+    let limited = limited_scenario()?;
     let on = |base: &Scenario, name: &str, settings: &[Setting]| -> Result<Vec<SweepRun>, String> {
         let jobs = sweep::plan(base, seeds, settings)?;
         let runs = sweep::run(jobs, stop, &|d, t| progress(name, d, t));
@@ -127,6 +168,17 @@ pub(crate) fn run_study(
     Ok(StudyResults {
         seeds: seeds.to_vec(),
         paper: section("paper scenario", &[Vec::new()])?,
+        limited: on(
+            &limited,
+            "thrust-limited paper scenario",
+            &limited_settings(),
+        )?,
+        consensus_paper: section("consensus forms", &consensus_settings())?,
+        consensus_sparse: on(
+            &sparse,
+            "consensus forms, sparse graph",
+            &consensus_settings(),
+        )?,
         triggers: section("triggers and holds", &trigger_settings())?,
         detm: section("DETM parameters", &sweep::settings(&detm_axes()))?,
         sparse: on(
@@ -212,7 +264,14 @@ pub(crate) fn render(r: &StudyResults, command: &str) -> String {
         first.dt_s,
         first.hardware.cpu,
         first.hardware.cores,
-        r.paper.len() + r.triggers.len() + r.detm.len() + r.probes.len()
+        r.paper.len()
+            + r.limited.len()
+            + r.consensus_paper.len()
+            + r.consensus_sparse.len()
+            + r.triggers.len()
+            + r.detm.len()
+            + r.sparse.len()
+            + r.probes.len()
     );
 
     // 1. Table 2.
@@ -335,6 +394,9 @@ pub(crate) fn render(r: &StudyResults, command: &str) -> String {
         pm(&f4(&|f| f.recovery_s), 1)
     );
 
+    limited_section(&mut s, r);
+    consensus_section(&mut s, r);
+
     // 2. Triggers and holds.
     let _ = writeln!(
         s,
@@ -401,6 +463,271 @@ pub(crate) fn render(r: &StudyResults, command: &str) -> String {
 
     notes(&mut s, r, best.map(|i| rows[i].0.clone()));
     s
+}
+
+/// The bound of the issue on the network's compensation: |b̂_i| ≤ 2·tau_max_i.
+const BHAT_BOUND: f64 = 2.0;
+
+/// The largest |b̂_i| / tau_max_i of a run, over every follower and channel.
+fn bhat_ratio(m: &Metrics, sc: &Scenario) -> Option<f64> {
+    m.followers
+        .iter()
+        .filter_map(|f| {
+            let limit = sc
+                .vehicles
+                .iter()
+                .find(|v| v.id == f.id)?
+                .tau_max
+                .as_ref()?;
+            f.bhat_peak
+                .iter()
+                .zip(limit)
+                .map(|(b, l)| b / l)
+                .reduce(f64::max)
+        })
+        .reduce(f64::max)
+}
+
+/// `paper-thrust-limited`: the paper's figures with the real actuators.
+fn limited_section(s: &mut String, r: &StudyResults) {
+    let Ok(sc) = limited_scenario() else {
+        return;
+    };
+    let settings = limited_settings();
+    let runs = of(&r.limited, &settings[0]);
+    let ms = ok(&runs);
+    let _ = writeln!(
+        s,
+        "## The paper scenario with the real actuator limits\n\n`{LIMITED_SCENARIO}`: the paper scenario with every \
+         vehicle's real limits as `tau_max` (Otter [239.4 N, 12 N, 73.6 N·m], REMUS 100 [41.2 N, 5.6 N, 7.8 N, \
+         0.3 N·m, 6.25 N·m, 4.47 N·m], docs/models.md §8.5), enforced by the plant, and the leader slowed to 80 % \
+         of the REMUS 100's top speed (1.976 m/s at most, the paper's sine kept in space). The controller is the \
+         saturation-aware DAFTC with crab guidance (docs/design.md §4.12–4.13). {} of {} runs finished{}.\n",
+        ms.len(),
+        runs.len(),
+        diverged(&runs)
+    );
+    if let Some(first) = ms.first() {
+        if first.feasibility.is_empty() {
+            let _ = writeln!(
+                s,
+                "Feasibility verdict before the run: every channel's limit covers what holding the slot on this path needs.\n"
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "Feasibility verdict before the run (the model run backwards along each slot's path in the current; the same for \
+                 every seed):\n\n| follower | channel | needed | tau_max | ratio | share of the run beyond it |\n|---|---|---|---|---|---|"
+            );
+            for f in &first.feasibility {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {:.2} | {} | {:.2}× | {:.0} % |",
+                    f.name,
+                    f.channel,
+                    f.needed,
+                    f.limit,
+                    f.needed / f.limit,
+                    100.0 * f.share
+                );
+            }
+            s.push('\n');
+        }
+    }
+    let names: Vec<String> = ms
+        .first()
+        .map(|m| m.followers.iter().map(|f| f.name.clone()).collect())
+        .unwrap_or_default();
+    let _ = write!(s, "| |");
+    for n in &names {
+        let _ = write!(s, " {n} |");
+    }
+    let _ = write!(s, "\n|---|");
+    for _ in &names {
+        let _ = write!(s, "---|");
+    }
+    s.push('\n');
+    let follower_col = |i: usize, f: &dyn Fn(&crate::metrics::FollowerMetrics) -> Option<f64>| {
+        col(&ms, |m| m.followers.get(i).and_then(f))
+    };
+    type Cell<'a> = &'a dyn Fn(usize) -> String;
+    let rows: [(&str, Cell); 5] = [
+        ("RMSE over [100, 800] s (m)", &|i| {
+            pm(&follower_col(i, &|f| f.rmse_m), 4)
+        }),
+        ("max error over [100, 800] s (m)", &|i| {
+            pm(&follower_col(i, &|f| f.max_error_m), 3)
+        }),
+        ("triggers in 800 s", &|i| {
+            pm(&follower_col(i, &|f| Some(f.triggers as f64)), 1)
+        }),
+        (
+            "largest \\|b̂\\| / tau_max over the run, worst channel",
+            &|i| {
+                let ratio = |f: &crate::metrics::FollowerMetrics| {
+                    let limit = sc
+                        .vehicles
+                        .iter()
+                        .find(|v| v.id == f.id)?
+                        .tau_max
+                        .as_ref()?;
+                    f.bhat_peak
+                        .iter()
+                        .zip(limit)
+                        .map(|(b, l)| b / l)
+                        .reduce(f64::max)
+                };
+                pm(&follower_col(i, &ratio), 2)
+            },
+        ),
+        ("time at tau_max (s), per channel", &|i| {
+            let Some(kind) = ms
+                .first()
+                .and_then(|m| m.followers.get(i))
+                .and_then(|f| shoal_protocol::VehicleKind::from_dof(f.lambda_hat_final.len()))
+            else {
+                return "–".into();
+            };
+            kind.actuator_names()
+                .iter()
+                .enumerate()
+                .map(|(c, name)| {
+                    let v = follower_col(i, &|f| {
+                        f.saturated_s.as_ref().and_then(|x| x.get(c).copied())
+                    });
+                    format!("{name} {}", pm(&v, 1))
+                })
+                .collect::<Vec<_>>()
+                .join("; ")
+        }),
+    ];
+    for (name, cell) in rows {
+        let _ = write!(s, "| {name} |");
+        for i in 0..names.len() {
+            let _ = write!(s, " {} |", cell(i));
+        }
+        s.push('\n');
+    }
+    let worst = col(&ms, worst_rmse);
+    let reduction = col(&ms, |m| m.communication.reduction.map(|x| 100.0 * x));
+    let ratios = col(&ms, |m| bhat_ratio(m, &sc));
+    let max_of = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
+    let _ = writeln!(
+        s,
+        "\nWorst follower RMSE {} m (largest over the seeds {:.4} m; the goal is ≤ {RMSE_BOUND_M} m); communication \
+         reduction {} % (smallest {:.2} %; the goal is ≥ 98 %); largest |b̂_i| / tau_max_i over every follower, channel \
+         and tick {:.2} (the goal is ≤ {BHAT_BOUND}).\n",
+        pm(&worst, 4),
+        max_of(&worst),
+        pm(&reduction, 2),
+        reduction.iter().copied().fold(f64::NAN, f64::min),
+        max_of(&ratios),
+    );
+    let _ = writeln!(s, "| fault | shoal |\n|---|---|");
+    let f2 = |g: &dyn Fn(&FaultMetrics) -> Option<f64>| col(&ms, |m| fault_of(m, 2).and_then(g));
+    let f4 = |g: &dyn Fn(&FaultMetrics) -> Option<f64>| col(&ms, |m| fault_of(m, 4).and_then(g));
+    let _ = writeln!(
+        s,
+        "| USV 2 surge effectiveness 0.75 at 300 s: peak error in [300, 350] s | {} m |",
+        pm(&f2(&|f| f.peak_error_m), 4)
+    );
+    let _ = writeln!(
+        s,
+        "| USV 2: recovery (error back below 1.5× its pre-fault RMSE for 10 s) | {} s ({} of {} runs recover) |",
+        pm(&f2(&|f| f.recovery_s), 1),
+        f2(&|f| f.recovery_s).len(),
+        ms.len()
+    );
+    let _ = writeln!(
+        s,
+        "| USV 2 surge λ̂ after the fault | {} |",
+        pm(&f2(&|f| f.lambda_hat_after), 3)
+    );
+    let _ = writeln!(
+        s,
+        "| AUV 4 yaw bias +5 N·m at 500 s (beyond its 4.47 N·m yaw limit): peak error in [500, 550] s | {} m |",
+        pm(&f4(&|f| f.peak_error_m), 4)
+    );
+    let _ = writeln!(
+        s,
+        "| AUV 4: recovery | {} s ({} of {} runs recover) |",
+        pm(&f4(&|f| f.recovery_s), 1),
+        f4(&|f| f.recovery_s).len(),
+        ms.len()
+    );
+    let _ = writeln!(
+        s,
+        "| AUV 4 yaw `bhat_shift` (b̂ over [540, 550] s minus over [490, 500] s) | {} N·m |\n",
+        pm(&f4(&|f| f.bhat_shift), 3)
+    );
+    let none = of(&r.limited, &settings[1]);
+    let nm = ok(&none);
+    let _ = writeln!(
+        s,
+        "Without crab guidance (`control.crab = \"none\"`: the heading held at ψ₀ as a fully actuated vehicle would, \
+         everything else the same): {} of {} runs finished{}, worst follower RMSE {} m, mean follower RMSE {} m, \
+         reduction {} %, largest |b̂| / tau_max {:.2}.\n",
+        nm.len(),
+        none.len(),
+        diverged(&none),
+        pm(&col(&nm, worst_rmse), 4),
+        pm(&col(&nm, sweep::mean_rmse), 4),
+        pm(
+            &col(&nm, |m| m.communication.reduction.map(|x| 100.0 * x)),
+            2
+        ),
+        max_of(&col(&nm, |m| bhat_ratio(m, &sc))),
+    );
+}
+
+/// Consensus mode, delay-robust against reconstructed, every hold, both graphs.
+fn consensus_section(s: &mut String, r: &StudyResults) {
+    let _ = writeln!(
+        s,
+        "## Consensus mode under delay: the delay-robust form against the reconstructed one\n\n`control.reference = \
+         \"consensus\"` with the dynamic trigger. `delay_robust` (the default, docs/design.md §4.6): each neighbour's \
+         sampled pose moved along with the receiver's own leader estimate over the sample's age, the velocity \
+         reference from that leader estimate. `reconstructed` (the form before): each neighbour's reconstructed pose \
+         and velocity, with the hold its sample names, taken as the present state. The paper scenario (every follower \
+         hears the leader; radio 0.1–0.3 s, acoustic 0.8–1.2 s) and `{SPARSE_SCENARIO}` (only USV 1 and USV 2 hear the \
+         leader; the mean over followers includes the six relaying ones and the crashed AUV 7). RMSE over each \
+         scenario's metrics window.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| scenario | form / hold | runs ok | mean follower RMSE (m) | worst follower RMSE (m) | triggers per follower | reduction (%) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for (name, runs) in [
+        ("paper", &r.consensus_paper),
+        ("swarm8-consensus-circle", &r.consensus_sparse),
+    ] {
+        for setting in consensus_settings() {
+            let rs = of(runs, &setting);
+            let ms = ok(&rs);
+            let label = setting
+                .iter()
+                .filter(|(k, _)| k != "control.reference")
+                .map(|(_, v)| v.as_str())
+                .collect::<Vec<_>>()
+                .join(" / ");
+            let _ = writeln!(
+                s,
+                "| {name} | {label} | {}/{}{} | {} | {} | {} | {} |",
+                ms.len(),
+                rs.len(),
+                diverged(&rs),
+                pm(&col(&ms, sweep::mean_rmse), 4),
+                pm(&col(&ms, worst_rmse), 4),
+                pm(&col(&ms, |m| Some(sweep::triggers_per_follower(m))), 1),
+                pm(
+                    &col(&ms, |m| m.communication.reduction.map(|x| 100.0 * x)),
+                    2
+                ),
+            );
+        }
+    }
+    s.push('\n');
 }
 
 /// A DETM table sorted by communication; with `mark_best`, the least communication at mean
@@ -748,10 +1075,31 @@ mod tests {
                 )
             },
             probes: section(&probe_settings()),
+            limited: {
+                let mut limited = limited_scenario().expect("limited");
+                limited.clip_duration(5.0).expect("clip");
+                sweep::run(
+                    sweep::plan(&limited, &[1], &limited_settings()).expect("plan"),
+                    &stop,
+                    &|_, _| {},
+                )
+            },
+            consensus_paper: section(&consensus_settings()),
+            consensus_sparse: {
+                let mut sparse = sparse_scenario().expect("swarm8");
+                sparse.clip_duration(5.0).expect("clip");
+                sweep::run(
+                    sweep::plan(&sparse, &[1], &consensus_settings()).expect("plan"),
+                    &stop,
+                    &|_, _| {},
+                )
+            },
         };
         let doc = render(&r, "test");
         for heading in [
             "## The paper scenario",
+            "## The paper scenario with the real actuator limits",
+            "## Consensus mode under delay",
             "## Communication against error",
             "## The DETM parameters in consensus mode",
             "## The DETM parameters on a sparse graph",

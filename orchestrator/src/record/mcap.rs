@@ -473,6 +473,7 @@ mod tests {
             kind,
             role,
             offset_ned_m: (role != Role::Leader).then_some([-10.0 * id as f64, 5.0, 0.0]),
+            tau_max: None,
         };
         Roster {
             members: vec![

@@ -137,7 +137,7 @@ impl Recorder {
     pub(crate) fn metrics_only(setup: RecorderSetup) -> Self {
         let vehicles: Vec<Member> = setup.roster.vehicles().cloned().collect();
         Self {
-            tally: tally::Tally::new(&setup.roster, &setup.schedule, setup.window_s),
+            tally: tally::Tally::new(&setup.roster, &setup.schedule, setup.window_s, setup.dt),
             leader_period: period_ticks(setup.leader_period_s, setup.dt),
             digest: digest::TraceDigest::default(),
             csv: None,

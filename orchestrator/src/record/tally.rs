@@ -24,6 +24,10 @@ struct VehicleTrack {
     min_interval: Option<f64>,
     samples_lost: u64,
     tau_peak: [f64; 6],
+    bhat_peak: [f64; 6],
+    /// The plant's limits (native layout), and the ticks each channel's command sat at them.
+    tau_max: Option<Vec<f64>>,
+    saturated_ticks: [u64; 6],
     last: Option<VehicleRecord>,
 }
 
@@ -227,6 +231,7 @@ impl FaultTrack {
 /// The running figures of a whole run.
 pub(crate) struct Tally {
     roster: Roster,
+    dt: f64,
     schedule: FaultSchedule,
     window_s: [f64; 2],
     vehicles: Vec<VehicleTrack>,
@@ -242,7 +247,12 @@ pub(crate) struct Summary {
 }
 
 impl Tally {
-    pub(crate) fn new(roster: &Roster, schedule: &FaultSchedule, window_s: [f64; 2]) -> Self {
+    pub(crate) fn new(
+        roster: &Roster,
+        schedule: &FaultSchedule,
+        window_s: [f64; 2],
+        dt: f64,
+    ) -> Self {
         let vehicles = roster
             .vehicles()
             .map(|m| VehicleTrack {
@@ -255,11 +265,15 @@ impl Tally {
                 min_interval: None,
                 samples_lost: 0,
                 tau_peak: [0.0; 6],
+                bhat_peak: [0.0; 6],
+                tau_max: m.tau_max.clone(),
+                saturated_ticks: [0; 6],
                 last: None,
             })
             .collect();
         Self {
             roster: roster.clone(),
+            dt,
             schedule: schedule.clone(),
             window_s,
             vehicles,
@@ -403,6 +417,13 @@ impl Tally {
                     lambda_hat_final: tel.map_or_else(Vec::new, |t| t.lambda_hat[..dof].to_vec()),
                     bhat_final: tel.map_or_else(Vec::new, |t| t.bhat[..dof].to_vec()),
                     tau_peak: v.tau_peak[..dof].to_vec(),
+                    bhat_peak: v.bhat_peak[..dof].to_vec(),
+                    saturated_s: v.tau_max.as_ref().map(|_| {
+                        v.saturated_ticks[..dof]
+                            .iter()
+                            .map(|&n| n as f64 * self.dt)
+                            .collect()
+                    }),
                     crashed_at_s,
                 }
             })
@@ -432,6 +453,15 @@ impl Sink for Tally {
         for (track, rec) in self.vehicles.iter_mut().zip(view.records) {
             for i in 0..track.kind.dof() {
                 track.tau_peak[i] = track.tau_peak[i].max(rec.tau[i].abs());
+                track.bhat_peak[i] = track.bhat_peak[i].max(rec.telemetry.bhat[i].abs());
+            }
+            // The last view repeats the last applied command; it is no tick of its own.
+            if let (Some(limit), false) = (&track.tau_max, view.last) {
+                for (i, l) in limit.iter().enumerate().take(track.kind.dof()) {
+                    if rec.tau[i].abs() >= *l {
+                        track.saturated_ticks[i] += 1;
+                    }
+                }
             }
             track.last = Some(*rec);
         }

@@ -171,28 +171,58 @@ fn table2(s: &mut String, m: &Metrics) {
     // The per-channel vectors apart, so Table 2 itself stays one screen wide.
     s.push_str(
         "<h3>Final estimates and peak commands</h3>\n<table><thead><tr><th>id</th>\
-         <th>follower</th><th>kind</th><th>λ̂ final</th><th>b̂ final</th><th>|τ| peak</th>\
-         </tr></thead><tbody>\n",
+         <th>follower</th><th>kind</th><th>λ̂ final</th><th>b̂ final</th><th>|b̂| peak</th>\
+         <th>|τ| peak</th><th>time at tau_max (s)</th></tr></thead><tbody>\n",
     );
     for f in &m.followers {
         let _ = writeln!(
             s,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td class=vec>{}</td><td class=vec>{}</td>\
-             <td class=vec>{}</td></tr>",
+             <td class=vec>{}</td><td class=vec>{}</td><td class=vec>{}</td></tr>",
             f.id,
             escape(&f.name),
             escape(&f.kind),
             list(&f.lambda_hat_final, 3),
             list(&f.bhat_final, 2),
+            list(&f.bhat_peak, 2),
             list(&f.tau_peak, 0),
+            f.saturated_s
+                .as_ref()
+                .map_or_else(|| "no limit".to_string(), |v| list(v, 1)),
         );
     }
     s.push_str("</tbody></table>\n");
     s.push_str(
         "<p class=note>mean interval = duration / triggers (the paper's definition); triggers \
-         count the sample at t = 0. λ̂, b̂ and |τ| peak are per native channel (USV: surge, \
-         sway, yaw; AUV: surge, sway, heave, roll, pitch, yaw).</p>\n",
+         count the sample at t = 0. λ̂, b̂, |τ| peak and the time at tau_max are per native \
+         channel (USV: surge, sway, yaw; AUV: surge, sway, heave, roll, pitch, yaw).</p>\n",
     );
+    if !m.feasibility.is_empty() {
+        s.push_str(
+            "<h3>Feasibility verdict (before the run)</h3>\n<table><thead><tr><th>follower</th>\
+             <th>channel</th><th>needed</th><th>tau_max</th><th>ratio</th><th>share of the run \
+             beyond it</th><th>peak at (s)</th></tr></thead><tbody>\n",
+        );
+        for f in &m.feasibility {
+            let _ = writeln!(
+                s,
+                "<tr><td>{}</td><td>{}</td><td>{:.3}</td><td>{}</td><td>{:.2}×</td><td>{:.0} %</td>\
+                 <td>{:.1}</td></tr>",
+                escape(&f.name),
+                escape(&f.channel),
+                f.needed,
+                f.limit,
+                f.needed / f.limit,
+                100.0 * f.share,
+                f.at_s
+            );
+        }
+        s.push_str(
+            "</tbody></table>\n<p class=note>What holding the slot on the leader's path needs \
+             (the vehicle model run backwards along the path, in the current), against the \
+             vehicle's limits.</p>\n",
+        );
+    }
 }
 
 fn communication(s: &mut String, m: &Metrics) {

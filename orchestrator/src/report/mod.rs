@@ -346,6 +346,8 @@ bhat_X,bhat_Y,bhat_Z,bhat_K,bhat_M,bhat_N";
                 lambda_hat_final: vec![1.0; v.kind.dof()],
                 bhat_final: vec![1.0; v.kind.dof()],
                 tau_peak: vec![2100.0; v.kind.dof()],
+                bhat_peak: vec![40.0; v.kind.dof()],
+                saturated_s: None,
                 crashed_at_s: None,
             })
             .collect();
@@ -397,6 +399,7 @@ bhat_X,bhat_Y,bhat_Z,bhat_K,bhat_M,bhat_N";
             ],
             wakeups: None,
             notes: Vec::new(),
+            feasibility: Vec::new(),
             communication: Communication {
                 follower_triggers: 15,
                 leader_samples_sent: 300,

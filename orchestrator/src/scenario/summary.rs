@@ -112,9 +112,10 @@ fn trigger(t: &Trigger) -> String {
 }
 
 fn control(c: &Control) -> String {
-    let reference = match c.reference {
-        Reference::Leader => "leader",
-        Reference::Consensus => "consensus",
+    let reference = match (c.reference, c.consensus) {
+        (Reference::Leader, _) => "leader",
+        (Reference::Consensus, Consensus::DelayRobust) => "consensus (delay_robust)",
+        (Reference::Consensus, Consensus::Reconstructed) => "consensus (reconstructed)",
     };
     let ff = match c.feedforward {
         Feedforward::Nominal => "nominal",

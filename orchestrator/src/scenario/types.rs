@@ -141,6 +141,26 @@ pub(crate) enum Reference {
     Consensus,
 }
 
+/// How neighbours enter the consensus-mode error (docs/design.md §4.6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum Consensus {
+    /// Neighbours' poses moved with the own leader estimate; velocity from the leader estimate.
+    DelayRobust,
+    /// Neighbours' reconstructed poses and velocities as they are (before issue 13).
+    Reconstructed,
+}
+
+/// How a follower with `tau_max` steers (docs/design.md §4.13).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum Crab {
+    /// The integral line-of-sight crab angle.
+    Ilos,
+    /// Hold ψ₀ as a fully actuated vehicle would.
+    None,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub(crate) enum Feedforward {
@@ -176,6 +196,8 @@ overridable_table! {
     pub struct ControlOverride;
     {
         reference: Reference = Reference::Leader,
+        consensus: Consensus = Consensus::DelayRobust,
+        crab: Crab = Crab::Ilos,
         feedforward: Feedforward = Feedforward::Nominal,
         k: f64 = 1.5,
         k_s: f64 = 10.0,
