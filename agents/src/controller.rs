@@ -450,8 +450,8 @@ mod tests {
         let mut last = None;
         for _ in 0..60_000 {
             let out = step(&mut c, &z, &z, &err);
-            for i in 0..3 {
-                worst[i] = worst[i].max(out.bhat[i].abs());
+            for (w, b) in worst.iter_mut().zip(&out.bhat) {
+                *w = w.max(b.abs());
             }
             last = Some(out);
         }

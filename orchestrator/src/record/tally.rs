@@ -482,6 +482,7 @@ mod tests {
             kind,
             role,
             offset_ned_m: Some([0.0; 3]),
+            tau_max: None,
         };
         Roster {
             members: vec![
