@@ -39,6 +39,26 @@ pub fn shoal_bin() -> PathBuf {
     bin
 }
 
+/// Wait for `child` to exit; past `deadline` kill it, reap it and panic naming `what`.
+pub fn wait_or_kill(
+    child: &mut std::process::Child,
+    deadline: Duration,
+    what: &str,
+) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Ok(Some(s)) = child.try_wait() {
+            return s;
+        }
+        if start.elapsed() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} did not end within {deadline:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// `Err` when a source file of the program is newer than `bin`.
 fn fresh(bin: &Path) -> Result<(), String> {
     let mtime = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
@@ -194,18 +214,11 @@ impl Background {
 
     /// Wait for the process to end (at most `deadline`), returning its exit code and stderr.
     pub fn wait(mut self, deadline: Duration) -> (Option<i32>, String, String) {
-        let start = Instant::now();
-        let status = loop {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                break s;
-            }
-            if start.elapsed() > deadline {
-                let _ = self.child.kill();
-                let _ = self.child.wait();
-                panic!("shoal run {} did not end within {deadline:?}", self.run_id);
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        };
+        let status = wait_or_kill(
+            &mut self.child,
+            deadline,
+            &format!("shoal run {}", self.run_id),
+        );
         // The reader thread sees end of file once the process is gone; give it a moment.
         let until = Instant::now() + Duration::from_secs(2);
         while std::sync::Arc::strong_count(&self.stderr) > 1 && Instant::now() < until {

@@ -22,7 +22,9 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use sha2::{Digest, Sha256};
-use shoal_tests::{Background, describe, metrics, repo_path, run_children, shm_entries, shoal};
+use shoal_tests::{
+    Background, describe, metrics, repo_path, run_children, shm_entries, shoal, wait_or_kill,
+};
 
 /// The live runs load both CPUs: one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -60,18 +62,7 @@ impl Helper {
 
     /// Wait for it to end (killing it past `deadline`); its exit code and stderr.
     fn wait(&mut self, deadline: Duration) -> (Option<i32>, String) {
-        let start = Instant::now();
-        let status = loop {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                break s;
-            }
-            if start.elapsed() > deadline {
-                let _ = self.child.kill();
-                let _ = self.child.wait();
-                panic!("{} did not end within {deadline:?}", self.what);
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let status = wait_or_kill(&mut self.child, deadline, self.what);
         let mut err = String::new();
         if let Some(mut e) = self.child.stderr.take() {
             let _ = e.read_to_string(&mut err);

@@ -365,7 +365,7 @@ pub(crate) fn render(r: &StudyResults, command: &str) -> String {
     );
     let _ = writeln!(
         s,
-        "| AUV 4 yaw `bhat_shift` (b̂ over [540, 550] s minus over [490, 500] s) | learns the bias (Fig. 9) | {} N·m |",
+        "| AUV 4 yaw `bhat_shift` (b̂ over [540, 550) s minus over [490, 500) s) | learns the bias (Fig. 9) | {} N·m |",
         pm(&f4(&|f| f.bhat_shift), 3)
     );
     let responded = |n: u32| {
@@ -633,7 +633,7 @@ fn limited_section(s: &mut String, r: &StudyResults) {
     );
     let _ = writeln!(
         s,
-        "| USV 2: recovery (error back below 1.5× its pre-fault RMSE for 10 s) | {} s ({} of {} runs recover) |",
+        "| USV 2: recovery (from the peak, back inside the noise for 10 s; runs with a response) | {} s ({} of {} runs recover) |",
         pm(&f2(&|f| f.recovery_s), 1),
         f2(&|f| f.recovery_s).len(),
         ms.len()
@@ -657,7 +657,7 @@ fn limited_section(s: &mut String, r: &StudyResults) {
     );
     let _ = writeln!(
         s,
-        "| AUV 4 yaw `bhat_shift` (b̂ over [540, 550] s minus over [490, 500] s) | {} N·m |\n",
+        "| AUV 4 yaw `bhat_shift` (b̂ over [540, 550) s minus over [490, 500) s) | {} N·m |\n",
         pm(&f4(&|f| f.bhat_shift), 3)
     );
     let none = of(&r.limited, &settings[1]);
