@@ -73,6 +73,15 @@ pub struct FollowerConfig {
     /// T_nb, s: in consensus mode a neighbour's sample (and b_i's direct leader broadcast) counts
     /// while younger than this.
     pub neighbor_timeout_s: f64,
+    /// R, m: in the delay-robust consensus form each term's position disagreement is clipped to
+    /// this length (docs/design.md §4.6), so a neighbour far off its slot pulls with at most
+    /// K·R m/s of closing speed; below R the term is exact.
+    pub consensus_bound_m: f64,
+    /// In consensus mode a follower that has been silent this long samples anyway (a heartbeat),
+    /// so that neighbours, which drop a sample older than `neighbor_timeout_s`, never take a
+    /// quiet neighbour for a dead one, and the leader estimate its samples relay stays young
+    /// (docs/design.md §4.6). Ignored in leader mode, where neighbours' samples only relay.
+    pub heartbeat_s: f64,
     /// What the control law adds to the network's estimate (`control.feedforward`).
     pub feedforward: Feedforward,
     /// Gains and adaptation settings of the controller.
@@ -325,7 +334,14 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
         // Eq. 17 reads the compensated error z, not s: the part of s a saturation holds large is
         // not something more samples could reduce, and on ‖s‖² σ would sit at σ_min and the
         // trigger fire every tick (docs/design.md §4.12). Without saturation z = s.
-        let decision = self.trigger.step(k, xi_sq, z_norm * z_norm);
+        let mut decision = self.trigger.step(k, xi_sq, z_norm * z_norm);
+        if self.cfg.reference == ReferenceMode::Consensus
+            && self
+                .last_sample
+                .is_some_and(|last| t - last.t_sent >= self.cfg.heartbeat_s)
+        {
+            decision.triggered = true;
+        }
         let sample = decision.triggered.then(|| {
             let sample = StateSample {
                 sender: id,
@@ -403,6 +419,7 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
         let heard = &self.heard;
         let fresh = |sent: f64| t - sent < self.cfg.neighbor_timeout_s;
         let own = error_against(leader, eta, eta_dot, delta_i, full);
+        let bound = self.cfg.consensus_bound_m;
         let mut sum: SVector<f64, N> = SVector::zeros();
         let mut weight = 0.0;
         for (j, heard_j) in heard.neighbours.iter().enumerate() {
@@ -412,19 +429,21 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
             }
             let then = extrapolate_leader(&heard.leader, sample.t_sent);
             let delta_j = self.offsets.get(j).copied().unwrap_or([0.0; 3]);
+            let mut term: SVector<f64, N> = SVector::zeros();
             for (i, &f) in full.iter().enumerate() {
                 let rho = sample.eta[f] + (leader.eta[f] - then.eta[f]);
-                sum[i] += if is_angle(f) {
+                term[i] = if is_angle(f) {
                     wrap_angle(eta[i] - rho)
                 } else {
                     (eta[i] - delta_i[f]) - (rho - delta_j[f])
                 };
             }
+            sum += clip_position(term, full, bound);
             weight += 1.0;
         }
         let direct = heard.leader_direct_t.is_some_and(fresh);
         if direct || weight == 0.0 {
-            sum += own.e_eta;
+            sum += clip_position(own.e_eta, full, bound);
             weight += 1.0;
         }
         Some(FormationError {
@@ -491,6 +510,32 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
             eta_ddot_d: sum.eta_ddot_d / weight,
         })
     }
+}
+
+/// One consensus term with its position part (the DOFs with `f < 3`) shortened to at most
+/// `bound` metres, direction kept (Ren 2008, bounded consensus: each term stays odd, monotone in
+/// its length and bounded); angles are already bounded by their wrap to ±π.
+fn clip_position<const N: usize>(
+    mut term: SVector<f64, N>,
+    full: &[usize],
+    bound: f64,
+) -> SVector<f64, N> {
+    let len = full
+        .iter()
+        .enumerate()
+        .filter(|&(_, &f)| f < 3)
+        .map(|(i, _)| term[i] * term[i])
+        .sum::<f64>()
+        .sqrt();
+    if len > bound {
+        let scale = bound / len;
+        for (i, &f) in full.iter().enumerate() {
+            if f < 3 {
+                term[i] *= scale;
+            }
+        }
+    }
+    term
 }
 
 /// The error against the leader's reconstruction plus the own offset (eq. 13).
@@ -563,6 +608,8 @@ mod tests {
             consensus: ConsensusForm::DelayRobust,
             crab: CrabMode::Ilos,
             neighbor_timeout_s: 5.0,
+            consensus_bound_m: 5.0,
+            heartbeat_s: 2.5,
             feedforward: Feedforward::Nominal,
             gains: ControlGains::PAPER,
             nominal_model_error: 0.0,
@@ -675,5 +722,115 @@ mod tests {
             .map(|o| o.telemetry.sigma)
             .fold(f64::INFINITY, f64::min);
         assert_eq!(sigma_min, 0.001);
+    }
+
+    fn consensus_auv() -> FollowerConfig {
+        let mut cfg = auv(None);
+        cfg.reference = ReferenceMode::Consensus;
+        cfg.offsets.push((2, [-10.0, 10.0, 5.0]));
+        cfg.trigger = TriggerRule::Static { threshold: 1e9 };
+        cfg
+    }
+
+    /// A leader broadcast at t (on the line x = 3t, heading north) delivered to node 1.
+    fn leader_delivery(t: f64) -> Delivery {
+        Delivery {
+            to: 1,
+            from: 0,
+            arrival_t: t,
+            sample: StateSample {
+                sender: 0,
+                hold: Hold::Zoh as u32,
+                seq: 0,
+                t_sent: t,
+                eta: [3.0 * t, 0.0, 0.0, 0.0, 0.0, 0.0],
+                eta_dot: [3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                leader: LeaderEstimate {
+                    t_origin: t,
+                    eta: [3.0 * t, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    eta_dot: [3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    eta_ddot: [0.0; 6],
+                    valid: 1,
+                    _pad: 0,
+                },
+            },
+        }
+    }
+
+    #[test]
+    fn a_consensus_term_is_shortened_to_the_bound_and_keeps_its_direction() {
+        let full = VehicleKind::Auv.full_index();
+        let term = SVector::<f64, 6>::from_column_slice(&[30.0, -40.0, 0.0, 0.1, -0.2, 3.0]);
+        let clipped = clip_position(term, full, 5.0);
+        // ‖(30, −40, 0)‖ = 50 → scale 0.1; the angles are left as they are.
+        let want = [3.0, -4.0, 0.0, 0.1, -0.2, 3.0];
+        for i in 0..6 {
+            assert!((clipped[i] - want[i]).abs() < 1e-12, "{i}: {}", clipped[i]);
+        }
+        let short = SVector::<f64, 6>::from_column_slice(&[3.0, -4.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            clip_position(short, full, 5.0),
+            short,
+            "at the bound: exact"
+        );
+    }
+
+    #[test]
+    fn a_neighbour_far_off_its_slot_pulls_with_at_most_the_bound() {
+        // The AUV sits on its slot; neighbour 2 reports itself 80 m south of its own slot. The
+        // receiver averages its own error (0, with the direct leader link) and the neighbour's
+        // clipped 5 m: e_η = 2.5 m, pointing north (away from where the neighbour lags).
+        let cfg = consensus_auv();
+        let t = 10.0;
+        let mut f = Follower::new(cfg);
+        let Inner::Auv(core) = &mut f.inner else {
+            unreachable!("an AUV config")
+        };
+        let mut neighbour = leader_delivery(t).sample;
+        neighbour.sender = 2;
+        neighbour.eta = [3.0 * t - 10.0 - 80.0, 10.0, 5.0, 0.0, 0.0, 0.0];
+        core.heard.ingest(&[
+            leader_delivery(t),
+            Delivery {
+                to: 1,
+                from: 2,
+                arrival_t: t,
+                sample: neighbour,
+            },
+        ]);
+        let eta = SVector::<f64, 6>::from_column_slice(&[3.0 * t - 10.0, 0.0, 5.0, 0.0, 0.0, 0.0]);
+        let eta_dot = SVector::<f64, 6>::from_column_slice(&[3.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let e = core
+            .formation_error(t, &eta, &eta_dot)
+            .expect("a reference");
+        assert!((e.e_eta[0] - 2.5).abs() < 1e-9, "north {}", e.e_eta[0]);
+        assert!(e.e_eta[1].abs() < 1e-9 && e.e_eta[2].abs() < 1e-9);
+        assert!(
+            e.e_v.norm() < 1e-9,
+            "the velocity reference is the leader's"
+        );
+    }
+
+    #[test]
+    fn in_consensus_mode_a_quiet_follower_sends_a_heartbeat_and_in_leader_mode_it_does_not() {
+        // A static threshold of 1e9 never fires: only the t = 0 sample and the heartbeats go out.
+        let sent = |cfg: FollowerConfig| {
+            let mut f = Follower::new(cfg);
+            let (eta, nu) = (
+                [-10.0, 0.0, 5.0, 0.0, 0.0, 0.0],
+                [3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            );
+            (0..1000u64)
+                .filter(|&k| {
+                    let t = k as f64 * DT;
+                    let d = [leader_delivery(t)];
+                    f.step(k, &eta, &nu, &d).expect("finite").sample.is_some()
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(sent(consensus_auv()), vec![0, 250, 500, 750]);
+        let mut leader_mode = consensus_auv();
+        leader_mode.reference = ReferenceMode::Leader;
+        assert_eq!(sent(leader_mode), vec![0]);
     }
 }

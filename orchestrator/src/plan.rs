@@ -207,6 +207,8 @@ fn follower_config(
             scenario::Crab::None => CrabMode::None,
         },
         neighbor_timeout_s: c.neighbor_timeout_s,
+        consensus_bound_m: c.consensus_bound_m,
+        heartbeat_s: c.heartbeat_s,
         feedforward: match c.feedforward {
             scenario::Feedforward::Nominal => Feedforward::Nominal,
             scenario::Feedforward::None => Feedforward::None,

@@ -44,6 +44,8 @@ pub(crate) fn small_plan() -> RunPlan {
         consensus: ConsensusForm::DelayRobust,
         crab: CrabMode::Ilos,
         neighbor_timeout_s: 5.0,
+        consensus_bound_m: 5.0,
+        heartbeat_s: 2.5,
         feedforward: Feedforward::Nominal,
         gains: ControlGains::PAPER,
         nominal_model_error: 0.0,

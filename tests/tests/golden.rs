@@ -22,9 +22,9 @@ const GOLDEN: [(&str, &str, &str, &str); 6] = [
     ),
     (
         "scenarios/line-periodic-baseline.toml",
-        "cf452dc5987c062475f4aadeba27eb88c86d3df328a1e76f5cb1e7b912e41937",
-        "09911bd59bfb6cf0d44e402cbe134192b6f6a282629e1aed4f103dee6bfdc846",
-        "82bd203b34345b364cac3409d5d510587fb13f6c7217cdc613f04f6c515ef7b6",
+        "2e13a32fcf9ecee7bd760abb1cefbb1074fe7fee7eb2c04544e0dcb567411589",
+        "40ac5c13864c04e0496250fac40d43aa08cbd2d94ded587b50d7c3e77285ce0c",
+        "4d175fd26923ad903445705155d348c9ad7f5fb02140359ab6aa9c733a95b7ea",
     ),
     (
         "scenarios/open-loop-manoeuvre.toml",
@@ -40,9 +40,9 @@ const GOLDEN: [(&str, &str, &str, &str); 6] = [
     ),
     (
         "scenarios/swarm8-consensus-circle.toml",
-        "e5c4d87ec74574588a87dab6f80bfe6d6e00ec1ceca285234a720b5cac63f01d",
-        "eb4f022c6234ddfe04fa5d46091207a0643bda70b46e871b2decbf7108c2ef16",
-        "903666d050ce996fbc82fcf86391aac35d082482b3725523368524b74e71f50f",
+        "c2d9bd0e0abe06aa64ff9d36e4ed1f5912fcc659e6d47ab49c9973a4f57bf462",
+        "42fc9c7eacb16d6d0d9d0e092970e46af86f1140e7bf26646bcb8d95e8da59a8",
+        "d5993d72da69b800bb7baaaf5562b48a8535feaae564cb04696aa9235e546218",
     ),
     (
         "scenarios/waypoints-leader.toml",

@@ -113,9 +113,16 @@ fn trigger(t: &Trigger) -> String {
 
 fn control(c: &Control) -> String {
     let reference = match (c.reference, c.consensus) {
-        (Reference::Leader, _) => "leader",
-        (Reference::Consensus, Consensus::DelayRobust) => "consensus (delay_robust)",
-        (Reference::Consensus, Consensus::Reconstructed) => "consensus (reconstructed)",
+        (Reference::Leader, _) => "leader".to_owned(),
+        (Reference::Consensus, Consensus::DelayRobust) => format!(
+            "consensus (delay_robust, terms bounded at {} m, heartbeat every {} s)",
+            num(c.consensus_bound_m),
+            num(c.heartbeat_s)
+        ),
+        (Reference::Consensus, Consensus::Reconstructed) => format!(
+            "consensus (reconstructed, heartbeat every {} s)",
+            num(c.heartbeat_s)
+        ),
     };
     let ff = match c.feedforward {
         Feedforward::Nominal => "nominal",

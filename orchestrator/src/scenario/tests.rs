@@ -595,6 +595,20 @@ fn with_set_replaces_one_key() {
     assert_eq!(t.delay.radio_s, [0.1, 0.5]);
     let e = s.with_set("control.k", "-1").unwrap_err().to_string();
     assert_eq!(e, "--set control.k=-1: control.k: must be > 0 (got -1)");
+    // A heartbeat as long as the neighbour timeout would let neighbours drop a quiet follower.
+    let consensus = s.with_set("control.reference", "consensus").unwrap();
+    let e = consensus
+        .with_set("control.heartbeat_s", "5")
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "--set control.heartbeat_s=5: control.heartbeat_s: must be below neighbor_timeout_s (5 s) in consensus mode, or neighbours drop a quiet follower as dead (got 5)"
+    );
+    assert!(
+        s.with_set("control.heartbeat_s", "5").is_ok(),
+        "leader mode: no heartbeat"
+    );
     assert!(s.with_set("vehicle[9].spread_m", "1").is_err());
     assert!(s.with_set("a..b", "1").is_err());
     assert!(s.with_set("control.nope", "1").is_err());

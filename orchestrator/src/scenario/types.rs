@@ -212,6 +212,8 @@ overridable_table! {
         rbf_neurons: u32 = 20,
         rbf_width: f64 = 2.0,
         neighbor_timeout_s: f64 = 5.0,
+        consensus_bound_m: f64 = 5.0,
+        heartbeat_s: f64 = 2.5,
     }
 }
 

@@ -537,6 +537,18 @@ pub(crate) fn check_control(src: &Source, c: &Control, path: &dyn Fn(&str) -> Ke
     }
     positive(src, &path("rbf_width"), c.rbf_width)?;
     positive(src, &path("neighbor_timeout_s"), c.neighbor_timeout_s)?;
+    positive(src, &path("consensus_bound_m"), c.consensus_bound_m)?;
+    positive(src, &path("heartbeat_s"), c.heartbeat_s)?;
+    if c.reference == Reference::Consensus && c.heartbeat_s >= c.neighbor_timeout_s {
+        return Err(src.bad(
+            &path("heartbeat_s"),
+            format!(
+                "must be below neighbor_timeout_s ({} s) in consensus mode, or neighbours drop a quiet follower as dead",
+                num(c.neighbor_timeout_s)
+            ),
+            num(c.heartbeat_s),
+        ));
+    }
     Ok(())
 }
 
