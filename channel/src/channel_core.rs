@@ -38,6 +38,7 @@ use shoal_protocol::time::tick_time;
 use shoal_protocol::wire::{Delivery, StateSample};
 
 use crate::delay::DelayProcess;
+use crate::digest::{ChannelDigest, LossReason};
 use crate::error::ChannelError;
 use crate::topology::{BaseGraph, ChannelNode, LinkClass, LinkEnds, Reachability};
 
@@ -213,6 +214,7 @@ pub struct ChannelCore {
     faults_dirty: bool,
     queued: usize,
     counters: ChannelCounters,
+    digest: ChannelDigest,
 }
 
 impl ChannelCore {
@@ -314,6 +316,7 @@ impl ChannelCore {
             faults_dirty: true,
             queued: 0,
             counters,
+            digest: ChannelDigest::default(),
             graph,
         })
     }
@@ -362,6 +365,9 @@ impl ChannelCore {
         // and a total one, so the sort need not be stable (a stable sort of more than 20
         // deliveries would allocate its scratch space on the heap every tick).
         out[first..].sort_unstable_by_key(|d| (d.to, d.from, d.sample.seq));
+        for d in &out[first..] {
+            self.digest.delivery(k, d);
+        }
     }
 
     fn deliver_by_link(&mut self, k: u64, out: &mut Vec<Delivery>, events: &mut Vec<Event>) {
@@ -400,6 +406,8 @@ impl ChannelCore {
                 } else {
                     self.counters.lost_receiver_down += 1;
                     count_loss(&mut self.counters, &ends);
+                    self.digest
+                        .loss(k, ends.from, ends.to, s, LossReason::ReceiverDown);
                     events.push(loss_event(k, &ends, s, "receiver_down"));
                 }
                 self.slab.release(c.slot);
@@ -435,6 +443,8 @@ impl ChannelCore {
                 if !self.up[l] {
                     self.counters.lost_link_down += 1;
                     count_loss(&mut self.counters, &ends);
+                    self.digest
+                        .loss(k, ends.from, ends.to, s, LossReason::LinkDown);
                     events.push(loss_event(k, &ends, s, "link_down"));
                     continue;
                 }
@@ -444,6 +454,8 @@ impl ChannelCore {
                 {
                     self.counters.lost_random += 1;
                     count_loss(&mut self.counters, &ends);
+                    self.digest
+                        .loss(k, ends.from, ends.to, s, LossReason::Random);
                     events.push(loss_event(k, &ends, s, "random"));
                     continue;
                 }
@@ -466,6 +478,11 @@ impl ChannelCore {
     /// Everything counted since tick 0.
     pub fn counters(&self) -> &ChannelCounters {
         &self.counters
+    }
+
+    /// The channel digest of every delivery and loss since tick 0 (see [`crate::digest`]).
+    pub fn digest(&self) -> [u8; 32] {
+        self.digest.bytes()
     }
 
     /// Current effective state of `from → to` (false for a link not in the base graph).

@@ -9,6 +9,7 @@
 
 mod channel_core;
 mod delay;
+pub mod digest;
 mod error;
 mod topology;
 

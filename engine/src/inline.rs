@@ -52,6 +52,7 @@ pub fn run_probed(
         wall_s: started.elapsed().as_secs_f64(),
         startup_s,
         final_states: cores.states().to_vec(),
+        channel_digest: Some(cores.channel_digest()),
     })
 }
 

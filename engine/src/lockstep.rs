@@ -112,6 +112,11 @@ impl<'p> Lockstep<'p> {
         self.plant.states()
     }
 
+    /// The channel digest of every delivery and loss so far.
+    pub(crate) fn channel_digest(&self) -> [u8; 32] {
+        self.channel.digest()
+    }
+
     /// Step tick k (k = 0, 1, … in order).
     pub(crate) fn step(
         &mut self,

@@ -24,4 +24,7 @@ pub struct LoopOutcome {
     pub startup_s: f64,
     /// The states at t_K, for the recorder's last row.
     pub final_states: Vec<VehicleState>,
+    /// The channel digest of the whole run (`shoal_channel::digest`); `None` when the channel
+    /// did not report it (a process engine whose channel process died before its last word).
+    pub channel_digest: Option<[u8; 32]>,
 }

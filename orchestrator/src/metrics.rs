@@ -146,6 +146,10 @@ pub(crate) struct Metrics {
     #[serde(default)]
     pub feasibility: Vec<Shortfall>,
     pub trace_digest: String,
+    /// SHA-256 of every delivery (tick, link, arrival, the whole sample) and every loss of the
+    /// channel (`shoal_channel::digest`); absent when the channel did not report it.
+    #[serde(default)]
+    pub channel_digest: Option<String>,
 }
 
 /// Lost wake-ups of a process-engine run.

@@ -246,6 +246,7 @@ pub(crate) fn execute(
                 wall_s: started.elapsed().as_secs_f64(),
                 startup_s: 0.0,
                 final_states: Vec::new(),
+                channel_digest: None,
             };
             let mut m = assemble_metrics(&recorder, &plan, sc, run_id, req.engine, &partial);
             m.notes = req.notes.clone();
@@ -378,6 +379,10 @@ pub(crate) fn assemble_metrics(
         notes: Vec::new(),
         feasibility: crate::checks::feasibility(sc),
         trace_digest,
+        channel_digest: outcome
+            .channel_digest
+            .as_ref()
+            .map(shoal_channel::digest::hex),
     }
 }
 

@@ -476,12 +476,14 @@ pub(crate) struct Announcement {
 }
 
 impl Announcement {
-    /// Tell the orchestrator this process ran its last tick, with its count of lost wake-ups.
-    pub(crate) fn done(&self, rescued: u64) -> Result<(), IpcError> {
+    /// Tell the orchestrator this process ran its last tick, with its count of lost wake-ups
+    /// (and, from the channel, its digest).
+    pub(crate) fn done(&self, rescued: u64, channel_digest: [u8; 32]) -> Result<(), IpcError> {
         self.publisher
             .send_copy(Ready {
                 phase: PHASE_DONE,
                 rescued,
+                channel_digest,
                 ..self.ready
             })
             .map(|_| ())
@@ -503,6 +505,7 @@ pub(crate) fn announce(node: &Node<Svc>, role: u32, id: u32) -> Result<Announcem
         pid: std::process::id(),
         phase: PHASE_READY,
         rescued: 0,
+        channel_digest: [0; 32],
     };
     publisher.send_copy(ready).map_err(err("ready"))?;
     Ok(Announcement {

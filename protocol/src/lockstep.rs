@@ -71,6 +71,8 @@ pub struct Ready {
     /// With [`PHASE_DONE`]: the waits that found their data only after the 100 ms safety net,
     /// not through a wake-up (lost wake-ups; 0 when the park protocol works).
     pub rescued: u64,
+    /// With [`PHASE_DONE`] from the channel: its channel digest; zeros from everyone else.
+    pub channel_digest: [u8; 32],
 }
 
 /// [`Ready::phase`]: the child has opened all its ports.

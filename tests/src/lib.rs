@@ -79,6 +79,10 @@ fn fresh(bin: &Path) -> Result<(), String> {
     stack.push(root.join("Cargo.lock"));
     while let Some(p) = stack.pop() {
         if p.is_dir() {
+            // A crate's own integration tests are not part of the binary.
+            if p.file_name().is_some_and(|n| n == "tests") {
+                continue;
+            }
             if let Ok(entries) = std::fs::read_dir(&p) {
                 stack.extend(entries.filter_map(|e| e.ok()).map(|e| e.path()));
             }

@@ -32,6 +32,9 @@ fn same_seed_same_digest_other_seed_other_digest() {
     let c = run(dir.path(), "c", &["--seed", "2"]);
     assert_eq!(a["trace_digest"], b["trace_digest"]);
     assert_ne!(a["trace_digest"], c["trace_digest"]);
+    assert_eq!(a["channel_digest"], b["channel_digest"]);
+    assert_ne!(a["channel_digest"], c["channel_digest"]);
+    assert_eq!(a["channel_digest"].as_str().map(str::len), Some(64));
     assert_eq!(c["seed"], 2);
     // The recordings themselves are byte-identical too.
     for file in ["trajectory.csv", "events.csv", "scenario.resolved.toml"] {
@@ -60,5 +63,7 @@ fn replaying_the_resolved_scenario_reproduces_the_run() {
         Duration::from_secs(60),
     );
     assert!(out.status.success(), "{}", describe(&out));
-    assert_eq!(metrics(&replay_dir)["trace_digest"], a["trace_digest"]);
+    let replay = metrics(&replay_dir);
+    assert_eq!(replay["trace_digest"], a["trace_digest"]);
+    assert_eq!(replay["channel_digest"], a["channel_digest"]);
 }

@@ -1,5 +1,6 @@
-//! Every fault kind of docs/scenario.md, seen in the recording of a run (inline engine for speed; the
-//! process engine's equality with it is tested in process_engine.rs and by the mixed script here).
+//! Every fault kind of docs/faults.md, seen in the recording of a run (inline engine for speed),
+//! and all of them in one script run by both engines, which must agree on both digests and on
+//! every byte of the recording.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -337,71 +338,109 @@ fn agent_crash_holds_zero_thrust_and_the_others_keep_formation() {
     assert_eq!(auv4["crashed_at_s"], 20.0);
 }
 
+/// Every fault kind of docs/faults.md in one script, none overlapping in a refused way.
+const MIXED: &str = "\
+[[fault]]\nat_s = 20.0\ntarget = \"USV 2\"\nkind = \"effectiveness\"\nchannel = \"surge\"\nvalue = 0.8\n\n\
+[[fault]]\nat_s = 25.0\ntarget = \"AUV 3\"\nkind = \"bias\"\nchannel = \"yaw\"\nvalue = 2.0\n\n\
+[[fault]]\nat_s = 30.0\nuntil_s = 40.0\ntarget = \"USV 1\"\nkind = \"stuck\"\nchannel = \"yaw\"\nvalue = 12.5\n\n\
+[[fault]]\nat_s = 50.0\nuntil_s = 90.0\ntarget = \"USV 1\"\nkind = \"ramp\"\nof = \"effectiveness\"\nchannel = \"surge\"\nvalue = 0.6\n\n\
+[[fault]]\nat_s = 60.0\nuntil_s = 120.0\ntarget = \"AUV 5\"\nkind = \"intermittent\"\nof = \"bias\"\nchannel = \"yaw\"\nvalue = 3.0\nduty = 0.4\nperiod_s = 5.0\n\n\
+[[fault]]\nat_s = 5.0\nuntil_s = 15.0\nkind = \"link_up\"\nfrom = 0\nto = 2\n\n\
+[[fault]]\nat_s = 70.0\nuntil_s = 100.0\nkind = \"link_down\"\nfrom = 0\nto = 3\n\n\
+[[fault]]\nat_s = 80.0\nuntil_s = 110.0\nkind = \"delay_spike\"\nlink_class = \"acoustic\"\nextra_s = 0.5\n\n\
+[[fault]]\nat_s = 30.0\nuntil_s = 60.0\nkind = \"loss\"\nprobability = 0.3\n\n\
+[[fault]]\nat_s = 130.0\ntarget = \"AUV 4\"\nkind = \"agent_crash\"\n\n\
+[[fault]]\nat_s = 140.0\ntarget = \"USV 1\"\nkind = \"agent_crash\"\n\n\
+[[fault]]\nat_s = 150.0\ntarget = \"USV 1\"\nkind = \"agent_restart\"\n";
+
+const KINDS: [&str; 12] = [
+    "effectiveness",
+    "bias",
+    "stuck",
+    "ramp",
+    "intermittent",
+    "link_up",
+    "link_down",
+    "delay_spike",
+    "loss",
+    "agent_crash",
+    "agent_restart",
+    "agent_crash",
+];
+
 #[test]
-fn mixed_fault_script_in_the_process_engine() {
+fn mixed_fault_script_gives_the_same_run_in_both_engines() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let f = tmp.path().join("mixed.toml");
-    std::fs::write(
-        &f,
-        "[[fault]]\nat_s = 50.0\nuntil_s = 90.0\ntarget = \"USV 1\"\nkind = \"ramp\"\nof = \"effectiveness\"\nchannel = \"surge\"\nvalue = 0.6\n\n\
-         [[fault]]\nat_s = 60.0\nuntil_s = 120.0\ntarget = \"AUV 5\"\nkind = \"intermittent\"\nof = \"bias\"\nchannel = \"yaw\"\nvalue = 3.0\nduty = 0.4\nperiod_s = 5.0\n\n\
-         [[fault]]\nat_s = 70.0\nuntil_s = 100.0\nkind = \"link_down\"\nfrom = 0\nto = 3\n\n\
-         [[fault]]\nat_s = 80.0\nuntil_s = 110.0\nkind = \"delay_spike\"\nlink_class = \"acoustic\"\nextra_s = 0.5\n\n\
-         [[fault]]\nat_s = 130.0\ntarget = \"AUV 4\"\nkind = \"agent_crash\"\n",
-    )
-    .expect("write");
-    let dir = tmp.path().join("run");
-    let out = shoal(
-        &[
-            "run",
-            "--quiet",
-            "--duration",
-            "200",
-            "--faults",
-            f.to_str().expect("p"),
-            "--out",
-            dir.to_str().expect("p"),
-        ],
-        Duration::from_secs(120),
-    );
-    assert!(out.status.success(), "{}", describe(&out));
-    let m = metrics(&dir);
-    assert_eq!(m["engine"], "processes");
-    let kinds: Vec<&str> = m["faults"]
+    std::fs::write(&f, MIXED).expect("write");
+    let run = |engine: &str| {
+        let dir = tmp.path().join(engine);
+        let out = shoal(
+            &[
+                "run",
+                "--engine",
+                engine,
+                "--quiet",
+                "--no-report",
+                "--duration",
+                "200",
+                "--faults",
+                f.to_str().expect("p"),
+                "--out",
+                dir.to_str().expect("p"),
+            ],
+            Duration::from_secs(180),
+        );
+        assert!(out.status.success(), "{engine}: {}", describe(&out));
+        dir
+    };
+    let (inline, procs) = (run("inline"), run("processes"));
+    let (a, b) = (metrics(&inline), metrics(&procs));
+    assert_eq!(b["engine"], "processes");
+    for digest in ["trace_digest", "channel_digest"] {
+        assert!(a[digest].is_string(), "{digest} in {a}");
+        assert_eq!(a[digest], b[digest], "{digest}: inline against processes");
+    }
+    for file in ["events.csv", "trajectory.csv"] {
+        let fa = std::fs::read(inline.join(file)).expect("inline file");
+        let fb = std::fs::read(procs.join(file)).expect("process file");
+        assert!(fa == fb, "{file} differs between the engines");
+    }
+    let kinds: Vec<&str> = b["faults"]
         .as_array()
         .expect("faults")
         .iter()
         .filter_map(|f| f["kind"].as_str())
         .collect();
-    for k in [
-        "ramp",
-        "intermittent",
-        "link_down",
-        "delay_spike",
-        "agent_crash",
-    ] {
+    let ev = events(&procs);
+    for k in KINDS {
         assert!(kinds.contains(&k), "{k} in metrics.json: {kinds:?}");
-    }
-    let ev = events(&dir);
-    for k in [
-        "ramp",
-        "intermittent",
-        "link_down",
-        "delay_spike",
-        "agent_crash",
-    ] {
         assert!(
             ev.iter()
                 .any(|e| e[1] == "fault_start" && e[9].starts_with(k)),
             "{k} starts in events.csv"
         );
     }
-    for f in m["followers"].as_array().expect("followers") {
-        if f["id"] != 4 {
-            assert!(f["rmse_m"].as_f64().expect("rmse") <= 0.5, "survivor {f}");
+    // Every copy the faults drop shows up as a loss with its reason.
+    for why in ["link_down", "random", "receiver_down"] {
+        assert!(
+            ev.iter().any(|e| e[1] == "loss" && e[9] == why),
+            "a {why} loss in events.csv"
+        );
+    }
+    // The survivors (USV 2, AUV 3, AUV 5) keep their slots: measured 0.0004, 0.0110 and
+    // 0.0102 m; the bound is 4.5× the largest, which a gain or formation-error bug (errors 10×
+    // worse) exceeds.
+    for f in b["followers"].as_array().expect("followers") {
+        if f["id"] != 4 && f["id"] != 1 {
+            let rmse = f["rmse_m"].as_f64().expect("rmse");
+            assert!(rmse <= SURVIVOR_RMSE_M, "survivor {f}");
         }
     }
 }
+
+/// See the survivors' check above.
+const SURVIVOR_RMSE_M: f64 = 0.05;
 
 #[test]
 fn live_injection_into_a_paced_run_is_recorded_and_replays() {
@@ -487,9 +526,11 @@ fn live_injection_into_a_paced_run_is_recorded_and_replays() {
         Duration::from_secs(60),
     );
     assert!(out.status.success(), "{}", describe(&out));
-    assert_eq!(
-        metrics(&replay)["trace_digest"],
-        m["trace_digest"],
-        "re-running the recorded scenario reproduces the run"
-    );
+    let again = metrics(&replay);
+    for digest in ["trace_digest", "channel_digest"] {
+        assert_eq!(
+            again[digest], m[digest],
+            "re-running the recorded scenario reproduces the run ({digest})"
+        );
+    }
 }

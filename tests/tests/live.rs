@@ -439,6 +439,7 @@ fn a_stalled_viewer_leaves_the_trace_unchanged_and_the_run_finishes() {
 
     let (a, b) = (metrics(&plain), metrics(&live));
     assert_eq!(a["trace_digest"], b["trace_digest"], "trace_digest");
+    assert_eq!(a["channel_digest"], b["channel_digest"], "channel_digest");
     assert_eq!(b["complete"], true);
     assert_eq!(
         sha256_of(&plain.join("trajectory.csv")),

@@ -15,7 +15,8 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
     HEAVY.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn digest(dir: &Path, scenario: Option<&str>, engine: &str, extra: &[&str]) -> String {
+/// The run's (trace_digest, channel_digest).
+fn digest(dir: &Path, scenario: Option<&str>, engine: &str, extra: &[&str]) -> (String, String) {
     let mut args = vec!["run"];
     if let Some(s) = scenario {
         args.push(s);
@@ -25,10 +26,17 @@ fn digest(dir: &Path, scenario: Option<&str>, engine: &str, extra: &[&str]) -> S
     args.extend_from_slice(extra);
     let out = shoal(&args, Duration::from_secs(180));
     assert!(out.status.success(), "{}", describe(&out));
-    metrics(dir)["trace_digest"]
-        .as_str()
-        .expect("digest")
-        .to_string()
+    digests(dir)
+}
+
+fn digests(dir: &Path) -> (String, String) {
+    let m = metrics(dir);
+    let of = |k: &str| {
+        m[k].as_str()
+            .unwrap_or_else(|| panic!("{k} in {m}"))
+            .to_string()
+    };
+    (of("trace_digest"), of("channel_digest"))
 }
 
 #[test]
@@ -227,11 +235,8 @@ fn three_runs_at_once_each_equal_their_inline_run() {
             "inline",
             &["--duration", "300", "--seed", s],
         );
-        let procs = metrics(&tmp.path().join(format!("p{s}")))["trace_digest"]
-            .as_str()
-            .expect("digest")
-            .to_string();
-        assert_eq!(inline, procs, "seed {s}");
+        let procs = digests(&tmp.path().join(format!("p{s}")));
+        assert_eq!(inline, procs, "seed {s}: (trace_digest, channel_digest)");
     }
 }
 

@@ -412,6 +412,7 @@ bhat_X,bhat_Y,bhat_Z,bhat_K,bhat_M,bhat_N";
                 assumption1_violations: 0,
             },
             trace_digest: "0".repeat(64),
+            channel_digest: None,
         };
         write(
             "metrics.json",

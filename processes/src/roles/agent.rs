@@ -109,7 +109,7 @@ pub(crate) fn run(
     let mut own: Option<VehicleState> = None;
     for k in args.start_tick..args.ticks {
         if !args.schedule.agent_alive(id, k) {
-            hello.done(waiter.rescued())?;
+            hello.done(waiter.rescued(), [0; 32])?;
             return Ok(AgentEnd::Crashed { tick: k });
         }
         // A restarted agent may wait long for its first tick; its liveness is the control pipe.
@@ -180,7 +180,7 @@ pub(crate) fn run(
             w.wake(k)?;
         }
     }
-    hello.done(waiter.rescued())?;
+    hello.done(waiter.rescued(), [0; 32])?;
     Ok(AgentEnd::Finished)
 }
 

@@ -155,7 +155,7 @@ pub(crate) fn run(
         core.send(k, &samples_buf, &mut events);
         ipc::send_slice(&events_pub, k, &events, "channel events")?;
     }
-    hello.done(waiter.rescued())?;
+    hello.done(waiter.rescued(), core.digest())?;
     Ok(())
 }
 

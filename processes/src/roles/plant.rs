@@ -230,6 +230,6 @@ pub(crate) fn run(
         })
         .collect();
     ipc::send_slice(&records_pub, ticks, &final_records, "records")?;
-    hello.done(waiter.rescued())?;
+    hello.done(waiter.rescued(), [0; 32])?;
     Ok(())
 }

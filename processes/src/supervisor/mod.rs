@@ -360,25 +360,42 @@ fn start_children(
     Ok(ready_sub)
 }
 
-/// After the last tick: every child's lost wake-ups, as each reports it when it is done (a
-/// child that does not report within `grace` is left out).
-fn collect_rescued(
+/// What the children said when they were done: lost wake-ups by process, the channel digest.
+#[derive(Default)]
+struct DoneReports {
+    rescued: Vec<(String, u64)>,
+    channel_digest: Option<[u8; 32]>,
+}
+
+impl DoneReports {
+    fn take(&mut self, sup: &Supervisor<'_>, msg: &Ready) {
+        if msg.phase != PHASE_DONE {
+            return;
+        }
+        self.rescued.push((done_label(sup, msg), msg.rescued));
+        if msg.role == READY_CHANNEL {
+            self.channel_digest = Some(msg.channel_digest);
+        }
+    }
+}
+
+/// After the last tick: every child's report, as each sends it when it is done (a child that
+/// does not report within `grace` is left out).
+fn collect_done(
     ready_sub: &ReadySubscriber,
     sup: &Supervisor<'_>,
-    mut reported: Vec<(String, u64)>,
+    mut reports: DoneReports,
     grace: Duration,
-) -> Result<Vec<(String, u64)>, ProcessError> {
+) -> Result<DoneReports, ProcessError> {
     let until = Instant::now() + grace;
-    while reported.len() < sup.children.len() && Instant::now() < until {
+    while reports.rescued.len() < sup.children.len() && Instant::now() < until {
         while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
-            if msg.phase == PHASE_DONE {
-                reported.push((done_label(sup, &msg), msg.rescued));
-            }
+            reports.take(sup, &msg);
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    reported.sort();
-    Ok(reported)
+    reports.rescued.sort();
+    Ok(reports)
 }
 
 fn done_label(sup: &Supervisor<'_>, msg: &Ready) -> String {
@@ -422,7 +439,7 @@ fn drive(
         .create()
         .map_err(|e| IpcError::new("inject server", e))?;
     let ready_sub = start_children(services, sup, stop, setup_started)?;
-    let mut rescued: Vec<(String, u64)> = Vec::new();
+    let mut reports = DoneReports::default();
     let _ = entry.store();
     let startup_s = setup_started.elapsed().as_secs_f64();
 
@@ -509,9 +526,7 @@ fn drive(
         }
         // Restarted agents say they are ready, crashed ones that they are done.
         while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
-            if msg.phase == PHASE_DONE {
-                rescued.push((done_label(sup, &msg), msg.rescued));
-            }
+            reports.take(sup, &msg);
         }
         let mut moved = false;
         while let Some(t) = assembler.pop() {
@@ -536,16 +551,17 @@ fn drive(
             }
             let states = states.to_vec();
             let wall_s = loop_started.elapsed().as_secs_f64();
-            let rescued = collect_rescued(&ready_sub, sup, rescued, Duration::from_secs(1))?;
+            let reports = collect_done(&ready_sub, sup, reports, Duration::from_secs(1))?;
             return Ok(ProcessOutcome {
                 outcome: LoopOutcome {
                     ticks,
                     wall_s,
                     startup_s,
                     final_states: states,
+                    channel_digest: reports.channel_digest,
                 },
                 ticks: std::mem::take(&mut headers),
-                rescued,
+                rescued: reports.rescued,
             });
         }
         if let Some(msg) = sup.casualty(t, granted == ticks) {
