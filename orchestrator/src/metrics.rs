@@ -196,3 +196,22 @@ impl ErrorStats {
         (self.n > 0).then_some(self.max)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::ErrorStats;
+
+    #[test]
+    fn error_statistics_are_the_hand_computed_ones() {
+        let mut s = ErrorStats::default();
+        assert_eq!((s.rmse(), s.mae(), s.max()), (None, None, None));
+        for e in [3.0, 4.0, 0.0, 1.0] {
+            s.add(e);
+        }
+        // RMSE = √((9 + 16 + 0 + 1)/4) = √6.5, MAE = 8/4 = 2, peak 4.
+        assert_eq!(s.rmse(), Some(6.5f64.sqrt()));
+        assert_eq!(s.mae(), Some(2.0));
+        assert_eq!(s.max(), Some(4.0));
+        assert_eq!(s.n, 4);
+    }
+}
