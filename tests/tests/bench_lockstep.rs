@@ -106,6 +106,7 @@ fn lockstep_quick_json_has_every_size_and_both_engines() {
                 "agents + plant + channel + orchestrator: {r}"
             );
             assert!(!r["run_ids"].as_array().expect("run_ids").is_empty(), "{r}");
+            assert_eq!(r["rescued_wakeups"], 0, "no lost wake-up: {r}");
         } else {
             assert_eq!(processes, 1.0, "{r}");
         }
@@ -139,9 +140,19 @@ fn lockstep_quick_json_has_every_size_and_both_engines() {
             "no {engine} row for the paper scenario"
         );
     }
-    // The inline rows are the reference: their ratio is 1.
-    for r in results.iter().filter(|r| text(r, "engine") == "inline") {
-        assert_eq!(num(r, "ratio_to_inline"), 1.0, "{r}");
+    // A process row's ratio is its speed over the inline row's of the same scenario (the
+    // JSON's own figures, so a mix-up of rows or a ratio of the wrong pair fails here).
+    for r in results.iter().filter(|r| text(r, "engine") == "processes") {
+        let inline = results
+            .iter()
+            .find(|i| text(i, "engine") == "inline" && i["scenario"] == r["scenario"])
+            .unwrap_or_else(|| panic!("no inline row beside {r}"));
+        let want = num(r, "ticks_per_s") / num(inline, "ticks_per_s");
+        let got = num(r, "ratio_to_inline");
+        assert!(
+            (got - want).abs() <= 1e-6 * want.abs().max(1.0),
+            "ratio_to_inline {got}, speeds give {want}: {r}"
+        );
     }
     assert!(doc["checks"].as_array().is_some_and(|c| !c.is_empty()));
     let left = leftovers(&doc);

@@ -15,6 +15,7 @@ fn run_into(dir: &Path, duration: &str) {
             "--quiet",
             "--duration",
             duration,
+            "--no-report",
             "--out",
             dir.to_str().expect("path"),
         ],
@@ -28,6 +29,8 @@ fn report_writes_every_figure_and_a_self_contained_page() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let dir = tmp.path().join("run");
     run_into(&dir, "20");
+    // --no-report: whatever is drawn below is `shoal report`'s work, not the run's.
+    assert!(!dir.join("figures").exists() && !dir.join("report.html").exists());
 
     let out = shoal(
         &["report", dir.to_str().expect("path")],
@@ -73,6 +76,23 @@ fn report_writes_every_figure_and_a_self_contained_page() {
     }
     // The paper scenario: the paper's Table 2 beside Shoal's.
     assert!(html.contains("class=paper>0.09<"), "paper RMSE of USV 1");
+    // Shoal's own figures, as metrics.json has them (4 decimals below 0.1 m, 3 above).
+    let m = shoal_tests::metrics(&dir);
+    for f in m["followers"].as_array().expect("followers") {
+        let rmse = f["rmse_m"].as_f64().expect("rmse");
+        let cell = if rmse >= 0.1 {
+            format!("{rmse:.3}")
+        } else {
+            format!("{rmse:.4}")
+        };
+        let row = format!(
+            "<td>{}</td><td>{}</td><td>{}</td><td>{cell}</td>",
+            f["id"],
+            f["name"].as_str().expect("name"),
+            f["kind"].as_str().expect("kind")
+        );
+        assert!(html.contains(&row), "report.html lacks the row {row}");
+    }
 }
 
 #[test]

@@ -189,6 +189,9 @@ pub(crate) struct LockstepResult {
     /// Process rows: whether the trace equals the inline engine's bit for bit; inline rows:
     /// whether the instrumented loop's equals the engine's.
     pub same_trace: bool,
+    /// Process engine: lost wake-ups over every process of every repeat (0 when the park
+    /// protocol works; a wait the 100 ms safety net ended counts one).
+    pub rescued_wakeups: Option<u64>,
     /// Samples sent (leader and followers) and copies delivered per run.
     pub samples_sent: u64,
     pub deliveries: u64,
@@ -567,6 +570,8 @@ pub(crate) struct ProcessRun {
     pub digest: String,
     pub communication: Communication,
     pub sent_by: Vec<(u32, u64)>,
+    /// Lost wake-ups over every process of the run (waits the 100 ms safety net ended).
+    pub rescued: u64,
 }
 
 /// Run `plan` on the process engine at full pace with a temporary run folder (kept, with the
@@ -613,6 +618,7 @@ pub(crate) fn process_once(plan: &RunPlan, tmp: &mut TempRuns, stop: &Stop) -> R
         ticks_per_s: o.ticks as f64 / o.wall_s.max(1e-12),
         wall_s: o.wall_s,
         startup_s: o.startup_s,
+        rescued: outcome.rescued.iter().map(|(_, n)| n).sum(),
         headers: outcome.ticks,
         digest: recorded.digest,
         communication: recorded.communication,
@@ -713,6 +719,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
         let mut inline_digest = String::new();
         let mut timed_same = true;
         let mut proc_digests = Vec::new();
+        let mut rescued = 0;
         let mut comm = None;
         for _ in 0..repeats {
             if stop.requested() {
@@ -731,6 +738,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
             proc_tps.push(p.ticks_per_s);
             proc_startup.push(p.startup_s);
             proc_digests.push(p.digest.clone());
+            rescued += p.rescued;
             run_ids.push(p.run_id.clone());
             proc_headers.push(p.headers);
         }
@@ -755,7 +763,8 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
                    digest: String,
                    same: bool,
                    ids: Vec<String>,
-                   instrumented: Option<f64>| {
+                   instrumented: Option<f64>,
+                   rescued: Option<u64>| {
             let tps = median(runs);
             let latency_mean = pool.mean_us(pool.latency_sum);
             let critical = pool.mean_us(pool.critical_sum);
@@ -785,6 +794,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
                 samples_sent: samples,
                 deliveries: comm.deliveries,
                 run_ids: ids,
+                rescued_wakeups: rescued,
             }
         };
         let inline_row = row(
@@ -798,6 +808,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
             timed_same,
             Vec::new(),
             Some(median(&timed_tps)),
+            None,
         );
         let proc_same = proc_digests.iter().all(|d| *d == inline_digest);
         let proc_row = row(
@@ -811,6 +822,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
             proc_same,
             run_ids,
             None,
+            Some(rescued),
         );
         if opts.progress {
             eprintln!(
@@ -979,7 +991,7 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
         );
         let _ = writeln!(
             s,
-            "\n{:<10} {:<10} {:>4} {:>5} {:>6} | {:>9} {:>7} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} {:>8} {:>8} {:>8} | {:>7}",
+            "\n{:<10} {:<10} {:>4} {:>5} {:>6} | {:>9} {:>7} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} {:>8} {:>8} {:>8} | {:>7} {:>7}",
             "scenario",
             "engine",
             "foll",
@@ -996,12 +1008,13 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
             "compute",
             "critical",
             "overhead",
-            "startup"
+            "startup",
+            "rescued"
         );
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{:<10} {:<10} {:>4} {:>5} {:>6} | {:>9.0} {:>7.3} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.2}s",
+                "{:<10} {:<10} {:>4} {:>5} {:>6} | {:>9.0} {:>7.3} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.2}s {:>7}",
                 r.scenario,
                 r.engine,
                 r.followers,
@@ -1018,7 +1031,8 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
                 r.compute_us_per_tick,
                 r.critical_path_us_per_tick,
                 r.overhead_us_per_tick,
-                r.startup_s
+                r.startup_s,
+                r.rescued_wakeups.map_or("–".to_string(), |n| n.to_string())
             );
         }
         let _ = writeln!(s);
