@@ -833,4 +833,16 @@ mod tests {
         leader_mode.reference = ReferenceMode::Leader;
         assert_eq!(sent(leader_mode), vec![0]);
     }
+
+    #[test]
+    fn a_follower_stepped_without_its_state_names_itself() {
+        let mut cfg = auv(None);
+        cfg.id = 7;
+        cfg.offsets = vec![(0, [0.0; 3]), (7, cfg.offset_ned_m)];
+        let mut agent = crate::AgentSpec::Follower(Box::new(cfg)).build();
+        assert_eq!(
+            agent.step(0, None, &[]).err(),
+            Some(AgentError::NoState { vehicle: 7 })
+        );
+    }
 }
