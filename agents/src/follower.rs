@@ -779,7 +779,8 @@ mod tests {
     fn a_neighbour_far_off_its_slot_pulls_with_at_most_the_bound() {
         // The AUV sits on its slot; neighbour 2 reports itself 80 m south of its own slot. The
         // receiver averages its own error (0, with the direct leader link) and the neighbour's
-        // clipped 5 m: e_η = 2.5 m, pointing north (away from where the neighbour lags).
+        // clipped 5 m: e_η = +2.5 m north, so the law pulls the AUV south, towards the laggard,
+        // by half the bound instead of half of 80 m.
         let cfg = consensus_auv();
         let t = 10.0;
         let mut f = Follower::new(cfg);
