@@ -618,7 +618,6 @@ fn limited_section(s: &mut String, r: &StudyResults) {
     let worst = col(&ms, worst_rmse);
     let reduction = col(&ms, |m| m.communication.reduction.map(|x| 100.0 * x));
     let ratios = col(&ms, |m| bhat_ratio(m, &sc));
-    let max_of = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
     let finished = !runs.is_empty() && ms.len() == runs.len();
     let worst_max = max_of(&worst);
     let reduction_min = reduction.iter().copied().fold(f64::NAN, f64::min);
@@ -750,6 +749,11 @@ fn mean_rmse_uncrashed(m: &Metrics) -> Option<f64> {
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
+/// The largest value (NaN when there is none).
+fn max_of(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::NAN, f64::max)
+}
+
 /// "met" or "missed", the word a goal line prints.
 fn verdict(met: bool) -> &'static str {
     if met { "met" } else { "**missed**" }
@@ -828,7 +832,6 @@ fn consensus_section(s: &mut String, r: &StudyResults) {
                 .map_or("", |(_, v)| v.as_str());
             let all = col(&ms, sweep::mean_rmse);
             let without = col(&ms, mean_rmse_uncrashed);
-            let largest = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
             let finished = ms.len() == rs.len() && !rs.is_empty();
             let mut line = format!(
                 "- {name}, {hold}: {} of {} runs finished ({}); mean follower RMSE at most {:.4} m over the seeds against \
@@ -836,8 +839,8 @@ fn consensus_section(s: &mut String, r: &StudyResults) {
                 ms.len(),
                 rs.len(),
                 verdict(finished),
-                largest(&all),
-                verdict(finished && largest(&all) <= goal),
+                max_of(&all),
+                verdict(finished && max_of(&all) <= goal),
             );
             let down: Vec<u32> = ms.first().map(|m| crashed(m)).unwrap_or_default();
             if !down.is_empty() {
@@ -855,8 +858,8 @@ fn consensus_section(s: &mut String, r: &StudyResults) {
                     line,
                     "; the crashed agents' own RMSE adds {} m to that mean; without them at most {:.4} m ({})",
                     pm(&share, 3),
-                    largest(&without),
-                    verdict(finished && largest(&without) <= goal),
+                    max_of(&without),
+                    verdict(finished && max_of(&without) <= goal),
                 );
             }
             let _ = writeln!(s, "{line}.");
@@ -958,12 +961,11 @@ fn times(a: f64, b: f64) -> String {
 fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
     let paper = ok(&r.paper);
     let _ = writeln!(s, "\n## What the numbers say\n");
-    let largest = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
     let per_follower_rmse: Vec<f64> = paper
         .iter()
         .flat_map(|m| m.followers.iter().filter_map(|f| f.rmse_m))
         .collect();
-    let worst_any = largest(&per_follower_rmse);
+    let worst_any = max_of(&per_follower_rmse);
     let above = per_follower_rmse
         .iter()
         .filter(|&&x| x > RMSE_BOUND_M)
@@ -1039,7 +1041,7 @@ fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
     let paper_trig: Vec<f64> = PAPER_TABLE2.iter().map(|p| p.triggers as f64).collect();
     let (pt_lo, pt_hi) = (
         paper_trig.iter().copied().fold(f64::INFINITY, f64::min),
-        largest(&paper_trig),
+        max_of(&paper_trig),
     );
     let leader_trig = |hold: &str| {
         let st = set(&[
@@ -1052,8 +1054,9 @@ fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
         })
         .unwrap_or(f64::NAN)
     };
-    let sigma_ss = Scenario::paper()
-        .ok()
+    let paper_sc = Scenario::paper().ok();
+    let sigma_ss = paper_sc
+        .as_ref()
         .map(|sc| sc.trigger.gamma / sc.trigger.alpha);
     let _ = writeln!(
         s,
@@ -1132,8 +1135,8 @@ fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
         ),
         pm(&peak2, 4),
         pm(&peak4, 4),
-        times(largest(&peak2), 0.19),
-        times(largest(&peak4), 0.18),
+        times(max_of(&peak2), 0.19),
+        times(max_of(&peak4), 0.18),
     );
     let cons = |reference: &str, hold: &str| {
         let st = set(&[
@@ -1143,7 +1146,7 @@ fn notes(s: &mut String, r: &StudyResults, best: Option<Setting>) {
         ]);
         of(&r.triggers, &st)
     };
-    let heartbeat = Scenario::paper().ok().map(|sc| sc.control.heartbeat_s);
+    let heartbeat = paper_sc.as_ref().map(|sc| sc.control.heartbeat_s);
     let floor = heartbeat.map(|h| (first_duration(&paper) / h).floor() + 1.0);
     let mut line = String::from(
         "- **Consensus mode** (the delay-robust form) is where samples enter the control law. Worst follower RMSE, \
