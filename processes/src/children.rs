@@ -122,6 +122,18 @@ impl ChildProc {
         self.stdin = None;
     }
 
+    /// What the kernel says of it: its one-letter state (`/proc/<pid>/stat`) and the time it
+    /// spent runnable but waiting for a CPU (`/proc/<pid>/schedstat`, absent on kernels built
+    /// without it). None once it is gone.
+    pub(crate) fn sched(&self) -> Option<(char, Option<u64>)> {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).ok()?;
+        let state = proc_state(&stat)?;
+        let run_delay = std::fs::read_to_string(format!("/proc/{}/schedstat", self.pid()))
+            .ok()
+            .and_then(|t| t.split_whitespace().nth(1)?.parse().ok());
+        Some((state, run_delay))
+    }
+
     /// The last non-empty line the child wrote to stderr (its one-line error, if it had one).
     pub(crate) fn last_error_line(&self) -> Option<String> {
         let text = std::fs::read_to_string(&self.log).ok()?;
@@ -175,6 +187,13 @@ pub(crate) fn shut_down(children: &mut [ChildProc], grace: Duration) {
     }
 }
 
+/// The state letter of a `/proc/<pid>/stat` line: the field after the command name, which is in
+/// parentheses and may itself hold spaces and parentheses.
+fn proc_state(stat: &str) -> Option<char> {
+    let after = &stat[stat.rfind(')')? + 1..];
+    after.trim_start().chars().next()
+}
+
 /// The line of a child's stderr that says why it failed: its one-line `error:`, or for a panic
 /// the panic's message (not the backtrace that follows it).
 fn error_line(text: &str) -> Option<String> {
@@ -192,7 +211,14 @@ fn error_line(text: &str) -> Option<String> {
 
 #[cfg(test)]
 mod tests {
-    use super::error_line;
+    use super::{error_line, proc_state};
+
+    #[test]
+    fn the_state_is_read_after_the_last_parenthesis() {
+        assert_eq!(proc_state("812 (shoal) T 1 812 812 0 -1"), Some('T'));
+        assert_eq!(proc_state("9 (a (b) c) S 1 9"), Some('S'));
+        assert_eq!(proc_state("garbage"), None);
+    }
 
     #[test]
     fn the_error_line_is_the_reason_not_the_backtrace() {

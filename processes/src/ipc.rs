@@ -329,6 +329,7 @@ impl RunServices {
         let graph = layout.graph.len();
         // The plant is woken by agents (commands) and the orchestrator (grants); the channel by
         // graph agents (samples); each agent by the plant (states) and the channel (deliveries).
+        // Every park word has one more reader: the supervisor's watch.
         events.push(create_event(
             node,
             &names::wake(names::PLANT),
@@ -338,7 +339,7 @@ impl RunServices {
         blackboards.push(create_blackboard(
             node,
             &names::park(names::PLANT),
-            n_agents + 1,
+            n_agents + 2,
             nodes,
         )?);
         events.push(create_event(
@@ -350,13 +351,13 @@ impl RunServices {
         blackboards.push(create_blackboard(
             node,
             &names::park(names::CHANNEL),
-            graph + 1,
+            graph + 2,
             nodes,
         )?);
         for &id in &layout.agents {
             let who = names::agent(id);
             events.push(create_event(node, &names::wake(&who), 2, nodes)?);
-            blackboards.push(create_blackboard(node, &names::park(&who), 2, nodes)?);
+            blackboards.push(create_blackboard(node, &names::park(&who), 3, nodes)?);
         }
         Ok(Self {
             clock,
@@ -640,6 +641,31 @@ impl Parker {
             }),
             Err(crate::wait::WaitError::Source(e)) => Err(e),
         }
+    }
+}
+
+/// The supervisor's view of one process's park word: what it waits for, if it is parked.
+pub(crate) struct ParkWatch {
+    _reader: Reader<Svc, u64>,
+    park: EntryHandle<Svc, u64, ParkWord>,
+}
+
+impl ParkWatch {
+    /// Watch the park word of process `who`.
+    pub(crate) fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
+        let (_, bb) = open_wake_and_park(node, who)?;
+        let reader = bb.reader_builder().create().map_err(err("park reader"))?;
+        let park = reader.entry::<ParkWord>(&0).map_err(err("park entry"))?;
+        Ok(Self {
+            _reader: reader,
+            park,
+        })
+    }
+
+    /// The tick it is parked waiting for, or None when it is not parked.
+    pub(crate) fn parked(&self) -> Option<u64> {
+        let word = *self.park.get();
+        (word.tick != NOT_PARKED).then_some(word.tick)
     }
 }
 

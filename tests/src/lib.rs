@@ -51,12 +51,28 @@ pub fn wait_or_kill(
             return s;
         }
         if start.elapsed() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
+            interrupt_then_kill(child);
             panic!("{what} did not end within {deadline:?}");
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+}
+
+/// Stop a child that overran its test's deadline: SIGINT first, so that a shoal run reaps its
+/// own children and removes its files, then SIGKILL after 5 s. Reaps it.
+pub fn interrupt_then_kill(child: &mut std::process::Child) {
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(5) {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
 }
 
 /// `Err` when a source file of the program is newer than `bin`.
@@ -122,7 +138,7 @@ pub fn shoal(args: &[&str], deadline: Duration) -> Output {
         match child.try_wait() {
             Ok(Some(_)) => break,
             Ok(None) if start.elapsed() > deadline => {
-                let _ = child.kill();
+                interrupt_then_kill(&mut child);
                 let out = child.wait_with_output();
                 panic!("shoal {args:?} did not finish within {deadline:?}: {out:?}");
             }
@@ -165,9 +181,15 @@ pub struct Background {
 impl Background {
     /// Start `shoal ARGS` and wait (up to 10 s) for its `run <id>` line.
     pub fn start(args: &[&str]) -> Self {
+        Self::start_with_env(args, &[])
+    }
+
+    /// Like `start`, with extra environment variables (the test hooks).
+    pub fn start_with_env(args: &[&str], env: &[(&str, &str)]) -> Self {
         use std::io::BufRead;
         let mut child = Command::new(shoal_bin())
             .args(args)
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

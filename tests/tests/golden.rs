@@ -85,7 +85,9 @@ fn run(scenario: &str, engine: &str, dir: &Path) -> (String, String, String, Str
         "--out",
         out_dir,
     ]);
-    let out = shoal(&args, Duration::from_secs(240));
+    // Only a hang guard: the runs' own supervision names a hung process within seconds, and a
+    // busy machine only slows them (the paper run takes ~3 s quiet, 250 s beside four busy loops).
+    let out = shoal(&args, Duration::from_secs(900));
     assert!(
         out.status.success(),
         "{scenario} ({engine}): {}",

@@ -121,18 +121,36 @@ fn sigterm_exits_143_and_cleans_up() {
     assert!(run_children(&id).is_empty() && shm_entries(&id).is_empty());
 }
 
-/// SIGKILL one child of a running simulation and check the orchestrator's reaction.
-fn kill_child(role: &str, agent_id: Option<&str>, expect_in_error: &str) {
+/// What a test does to one child of a running simulation.
+#[derive(Clone, Copy)]
+enum Harm {
+    /// `kill -9`: the supervisor reaps it.
+    Kill,
+    /// `kill -STOP`: alive but frozen; the supervisor's stall judgement must name it.
+    Stop,
+    /// The agent's mute test hook: it keeps running but publishes nothing from tick 1500 on.
+    Mute,
+}
+
+/// Harm one child of a running simulation (`role`, and the agent id for an agent) and check the
+/// orchestrator's reaction: exit 3, one error line naming that process and how, every child
+/// reaped, nothing left in /dev/shm, the recording complete up to the last tick.
+fn harm_child(role: &str, agent_id: Option<&str>, harm: Harm, expect_in_error: &str) {
     let tmp = tempfile::tempdir().expect("temp dir");
     let out = tmp.path().join("run");
-    let run = Background::start(&[
+    let args = [
         "run",
         "--pace",
         "5x",
         "--quiet",
         "--out",
         out.to_str().expect("path"),
-    ]);
+    ];
+    let mute = format!("{}:1500", agent_id.unwrap_or("0"));
+    let run = match harm {
+        Harm::Mute => Background::start_with_env(&args, &[("SHOAL_TEST_MUTE_AGENT", &mute)]),
+        _ => Background::start(&args),
+    };
     let id = run.run_id.clone();
     assert!(
         eventually(Duration::from_secs(10), || run_children(&id).len() == 8),
@@ -148,23 +166,56 @@ fn kill_child(role: &str, agent_id: Option<&str>, expect_in_error: &str) {
         })
         .unwrap_or_else(|| panic!("no {role} process"))
         .0;
-    let ok = std::process::Command::new("kill")
-        .args(["-9", &victim.to_string()])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(ok, "kill -9 {victim}");
+    let signal = match harm {
+        Harm::Kill => Some("-9"),
+        Harm::Stop => Some("-STOP"),
+        Harm::Mute => None,
+    };
+    if let Some(sig) = signal {
+        let ok = std::process::Command::new("kill")
+            .args([sig, &victim.to_string()])
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "kill {sig} {victim}");
+    }
     let t0 = Instant::now();
-    let (code, stderr, _) = run.wait(Duration::from_secs(10));
+    let (code, stderr, _) = run.wait(Duration::from_secs(30));
     let took = t0.elapsed();
-    assert_eq!(code, Some(3), "a dead child is a runtime failure: {stderr}");
-    assert!(took < Duration::from_secs(2), "exit took {took:?}");
+    assert_eq!(
+        code,
+        Some(3),
+        "a dead or hung child is a runtime failure: {stderr}"
+    );
     let lines: Vec<&str> = stderr.lines().collect();
     assert_eq!(lines.len(), 1, "one line: {stderr}");
     assert!(
-        lines[0].starts_with("error: ") && lines[0].contains(expect_in_error),
+        lines[0].starts_with("error: ")
+            && lines[0].contains(expect_in_error)
+            && lines[0].contains(&format!("(pid {victim})")),
         "{stderr}"
     );
-    assert!(lines[0].contains("SIGKILL"), "{stderr}");
+    match harm {
+        Harm::Kill => {
+            assert!(lines[0].contains("SIGKILL"), "{stderr}");
+            // Reaping every 2 ms, 300 ms of shut-down grace: 2 s is the promise, with room.
+            assert!(took < Duration::from_secs(2), "exit took {took:?}");
+        }
+        Harm::Stop | Harm::Mute => {
+            let how = match harm {
+                Harm::Stop => "is stopped",
+                _ => "publishes nothing",
+            };
+            assert!(lines[0].contains(how), "{stderr}");
+            // 1.5 s without a tick, two looks 0.3 s apart, 0.3 s of shut-down grace that a
+            // stopped child ignores: 2.1 s, and 3 s of slack for a loaded machine. (The mute
+            // hook starts its silence at tick 1500, 3 s into the run, so it is timed from there.)
+            let bound = match harm {
+                Harm::Mute => Duration::from_secs(9),
+                _ => Duration::from_secs(5),
+            };
+            assert!(took < bound, "exit took {took:?}");
+        }
+    }
     assert!(
         run_children(&id).is_empty(),
         "children left: {:?}",
@@ -186,19 +237,54 @@ fn kill_child(role: &str, agent_id: Option<&str>, expect_in_error: &str) {
 #[test]
 fn sigkill_of_the_plant_ends_the_run_cleanly() {
     let _g = lock();
-    kill_child("plant", None, "plant");
+    harm_child("plant", None, Harm::Kill, "plant");
 }
 
 #[test]
 fn sigkill_of_the_channel_ends_the_run_cleanly() {
     let _g = lock();
-    kill_child("channel", None, "channel");
+    harm_child("channel", None, Harm::Kill, "channel");
 }
 
 #[test]
 fn sigkill_of_an_agent_ends_the_run_cleanly() {
     let _g = lock();
-    kill_child("agent", Some("3"), "agent 3 (AUV 3)");
+    harm_child("agent", Some("3"), Harm::Kill, "agent 3 (AUV 3)");
+}
+
+// A stopped process is named, not the first of its peers to give up waiting for it.
+#[test]
+fn sigstop_of_the_plant_names_the_plant() {
+    let _g = lock();
+    harm_child("plant", None, Harm::Stop, "the plant process");
+}
+
+#[test]
+fn sigstop_of_the_channel_names_the_channel() {
+    let _g = lock();
+    harm_child("channel", None, Harm::Stop, "the channel process");
+}
+
+#[test]
+fn sigstop_of_an_agent_names_that_agent() {
+    let _g = lock();
+    harm_child(
+        "agent",
+        Some("2"),
+        Harm::Stop,
+        "the agent 2 (USV 2) process",
+    );
+}
+
+#[test]
+fn an_agent_that_runs_but_publishes_nothing_is_named() {
+    let _g = lock();
+    harm_child(
+        "agent",
+        Some("4"),
+        Harm::Mute,
+        "the agent 4 (AUV 4) process",
+    );
 }
 
 #[test]

@@ -38,6 +38,9 @@ pub(crate) struct AgentNodeArgs {
     pub(crate) startup_deadline: Duration,
     /// How its waits spin, yield and park.
     pub(crate) wait: WaitStrategy,
+    /// Test hook (`SHOAL_TEST_MUTE_AGENT`): at this tick the agent stops publishing and sleeps,
+    /// alive but silent, so the supervisor's liveness judgement can be tested.
+    pub(crate) mute_at: Option<u64>,
 }
 
 /// Why the agent process failed.
@@ -58,6 +61,8 @@ pub(crate) enum AgentEnd {
     Finished,
     /// Its scripted `agent_crash` tick came: it stops and waits to be killed.
     Crashed { tick: u64 },
+    /// The mute test hook's tick came: it stops publishing and sleeps until it is killed.
+    Muted,
 }
 
 /// Run the agent from its start tick until the last tick or its `agent_crash` tick.
@@ -111,6 +116,9 @@ pub(crate) fn run(
         if !args.schedule.agent_alive(id, k) {
             hello.done(waiter.rescued(), [0; 32])?;
             return Ok(AgentEnd::Crashed { tick: k });
+        }
+        if args.mute_at == Some(k) {
+            return Ok(AgentEnd::Muted);
         }
         // A restarted agent may wait long for its first tick; its liveness is the control pipe.
         let deadline = match (k == args.start_tick, k > 0) {

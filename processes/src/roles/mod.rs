@@ -18,8 +18,20 @@ use crate::ipc;
 use crate::registry::{iox_prefix, iox_root};
 use crate::supervisor::layout_of;
 
-/// Liveness deadline of every wait once the run is going: a peer silent this long is named.
-const WAIT_DEADLINE: Duration = Duration::from_millis(1000);
+/// Backstop of every wait once the run is going. Liveness is the supervisor's: it names a
+/// stopped or silent process within about 2 s and lets a starved one go slowly (up to a minute
+/// without a tick), so a child gives up on its own only if the supervisor cannot judge.
+const WAIT_DEADLINE: Duration = Duration::from_secs(90);
+/// The test hook that mutes one agent: `SHOAL_TEST_MUTE_AGENT=<agent id>:<tick>`.
+const MUTE_HOOK: &str = "SHOAL_TEST_MUTE_AGENT";
+
+/// The tick at which agent `id` goes silent under the mute test hook, if it is set for it.
+fn mute_tick(id: u32) -> Option<u64> {
+    let value = std::env::var(MUTE_HOOK).ok()?;
+    let (who, tick) = value.split_once(':')?;
+    (who.trim().parse::<u32>().ok()? == id).then_some(())?;
+    tick.trim().parse().ok()
+}
 /// The first wait also covers every other process's start-up (seconds for 100 agents).
 const STARTUP_DEADLINE: Duration = Duration::from_secs(60);
 
@@ -108,10 +120,12 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
                 deadline: WAIT_DEADLINE,
                 startup_deadline: STARTUP_DEADLINE,
                 wait,
+                mute_at: mute_tick(id),
             };
             match agent::run(&node, args, &abandoned) {
                 Ok(end) if end != AgentEnd::Finished => {
-                    // A scripted crash: stop here and wait for the orchestrator's SIGKILL.
+                    // A scripted crash (or the mute hook): stop here and wait for the
+                    // orchestrator's SIGKILL.
                     while !gone.is_gone() {
                         std::thread::sleep(Duration::from_millis(20));
                     }

@@ -16,11 +16,13 @@ use shoal_protocol::{ScheduledFault, names};
 
 use crate::children::{ChildProc, shut_down};
 use crate::control::{ChildInit, ChildRole};
-use crate::ipc::{self, IpcError, RunLayout, RunServices, Svc, Waker};
+use crate::ipc::{self, IpcError, ParkWatch, RunLayout, RunServices, Svc, Waker};
 use crate::registry::{self, RunEntry};
 use crate::wait::WaitStrategy;
 pub use units::Pace;
-use units::{AgentAction, CrashSchedule, Every, GrantPolicy, StallWatch, TickAssembler};
+use units::{
+    AgentAction, CrashSchedule, Every, GrantPolicy, Look, StallWatch, TickAssembler, Verdict,
+};
 
 /// A process-engine run failed; the message is the one line the user sees.
 #[derive(Debug, thiserror::Error)]
@@ -75,8 +77,14 @@ pub struct ProcessOutcome {
     pub rescued: Vec<(String, u64)>,
 }
 
-/// The orchestrator's own stall limit (the children's deadlines normally fire first).
-const STALL: Duration = Duration::from_millis(1800);
+/// After this long without a completed tick the supervisor looks at every child.
+const STALL: Duration = Duration::from_millis(1500);
+/// It looks twice, this far apart, before it judges (a hung child is named within
+/// STALL + LOOK_WINDOW, a starved run is let go on).
+const LOOK_WINDOW: Duration = Duration::from_millis(300);
+/// A run starved this long without a single tick fails all the same (the children's own
+/// deadlines, 90 s, stay behind this one).
+const STARVED_LIMIT: Duration = Duration::from_secs(60);
 
 /// Who is in a run, as the services need it (the children rebuild it from the same plan).
 pub(crate) fn layout_of(plan: &RunPlan) -> RunLayout {
@@ -203,6 +211,77 @@ impl Supervisor<'_> {
         Some(msg)
     }
 
+    /// A look at every live child that may still have work (scripted crashes excluded), with
+    /// its index in `children`.
+    fn look(&self, watches: &ParkWatches) -> Vec<(usize, Look)> {
+        self.children
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.status.is_none() && !c.expected_exit)
+            .filter_map(|(i, c)| {
+                let (state, run_delay_ns) = c.sched()?;
+                Some((
+                    i,
+                    Look {
+                        parked: watches.of(c.role).and_then(ParkWatch::parked),
+                        state,
+                        run_delay_ns,
+                    },
+                ))
+            })
+            .collect()
+    }
+
+    /// The one-line error for a run that made no progress, from two looks `window` apart
+    /// (None: the machine is busy or the looks are inconclusive; the run goes on).
+    fn judge_stall(
+        &self,
+        before: &[(usize, Look)],
+        after: &[(usize, Look)],
+        at: String,
+    ) -> Result<Option<Verdict>, ProcessError> {
+        if after.is_empty() {
+            return Err(ProcessError::Failed(format!(
+                "the run stalled {at}: every process has ended but the tick never completed"
+            )));
+        }
+        let same = before.len() == after.len() && before.iter().zip(after).all(|(b, a)| b.0 == a.0);
+        if !same {
+            return Ok(Some(Verdict::Unclear));
+        }
+        let b: Vec<Look> = before.iter().map(|x| x.1).collect();
+        let a: Vec<Look> = after.iter().map(|x| x.1).collect();
+        match units::judge(&b, &a, LOOK_WINDOW) {
+            Verdict::Hung { index, why } => {
+                let c = &self.children[after[index].0];
+                Err(ProcessError::Failed(format!(
+                    "the {} process (pid {}) {why}: the run made no progress for {:.1} s {at}",
+                    self.name_of(c.role),
+                    c.pid(),
+                    (STALL + LOOK_WINDOW).as_secs_f64()
+                )))
+            }
+            Verdict::AllWaiting => {
+                let list: Vec<String> = after
+                    .iter()
+                    .map(|(i, l)| {
+                        let c = &self.children[*i];
+                        format!(
+                            "{} for tick {}",
+                            self.name_of(c.role),
+                            l.parked.unwrap_or(0)
+                        )
+                    })
+                    .collect();
+                Err(ProcessError::Failed(format!(
+                    "the run is deadlocked {at}: every process waits ({})",
+                    list.join(", ")
+                )))
+            }
+            v => Ok(Some(v)),
+        }
+    }
+
     fn act(&mut self, action: AgentAction) -> Result<(), ProcessError> {
         match action {
             AgentAction::Kill { vehicle } => {
@@ -221,6 +300,41 @@ impl Supervisor<'_> {
             }
         }
     }
+}
+
+/// The supervisor's watch on every child's park word, by role.
+struct ParkWatches {
+    plant: ParkWatch,
+    channel: ParkWatch,
+    agents: Vec<(u32, ParkWatch)>,
+}
+
+impl ParkWatches {
+    fn open(node: &Node<Svc>, layout: &RunLayout) -> Result<Self, IpcError> {
+        Ok(Self {
+            plant: ParkWatch::open(node, names::PLANT)?,
+            channel: ParkWatch::open(node, names::CHANNEL)?,
+            agents: layout
+                .agents
+                .iter()
+                .map(|&id| Ok((id, ParkWatch::open(node, &names::agent(id))?)))
+                .collect::<Result<_, IpcError>>()?,
+        })
+    }
+
+    fn of(&self, role: ChildRole) -> Option<&ParkWatch> {
+        match role {
+            ChildRole::Plant => Some(&self.plant),
+            ChildRole::Channel => Some(&self.channel),
+            ChildRole::Agent { id } => self.agents.iter().find(|(a, _)| *a == id).map(|(_, w)| w),
+        }
+    }
+}
+
+/// A stall under examination: the first look at the children, and when it was taken.
+struct Suspicion {
+    at: Instant,
+    looks: Vec<(usize, Look)>,
 }
 
 /// Run `plan` as processes, feeding `sink`; `progress(k)` is called about every few
@@ -461,6 +575,9 @@ fn drive(
     let mut headers: Vec<TickHeader> = Vec::new();
     let mut assembler = TickAssembler::new(ticks);
     let mut stall = StallWatch::new(STALL, Instant::now());
+    let watches = ParkWatches::open(node, &sup.layout)?;
+    let mut suspicion: Option<Suspicion> = None;
+    let mut last_tick_at = Instant::now();
     let mut heartbeat = Every::new(Duration::from_millis(500), Instant::now());
 
     loop {
@@ -536,6 +653,8 @@ fn drive(
         let now = Instant::now();
         if moved {
             stall.moved(now);
+            suspicion = None;
+            last_tick_at = now;
         }
         let next = assembler.next();
         let t = next as f64 * dt;
@@ -570,10 +689,34 @@ fn drive(
         stop.check()?;
         progress(next);
         if stall.stalled(now) {
-            return Err(ProcessError::Failed(format!(
-                "the run stalled at t = {t:.2} s: no process made progress for {:.1} s",
-                stall.limit().as_secs_f64()
-            )));
+            let at = format!("at t = {t:.2} s (tick {next})");
+            match suspicion.take() {
+                None => {
+                    suspicion = Some(Suspicion {
+                        at: now,
+                        looks: sup.look(&watches),
+                    });
+                }
+                Some(s) if now.duration_since(s.at) < LOOK_WINDOW => suspicion = Some(s),
+                Some(s) => {
+                    let looks = sup.look(&watches);
+                    match sup.judge_stall(&s.looks, &looks, at.clone())? {
+                        Some(Verdict::Starved) => {
+                            let starved = now.duration_since(last_tick_at);
+                            if starved > STARVED_LIMIT {
+                                return Err(ProcessError::Failed(format!(
+                                    "the run made no progress for {:.0} s {at}: the machine is \
+                                     too busy for it (its processes wait for a CPU)",
+                                    starved.as_secs_f64()
+                                )));
+                            }
+                            // A busy machine, not a broken run: look again after STALL.
+                            stall.moved(now);
+                        }
+                        _ => suspicion = Some(Suspicion { at: now, looks }),
+                    }
+                }
+            }
         }
         if heartbeat.due(now) {
             entry.tick = next;

@@ -269,11 +269,77 @@ impl StallWatch {
     pub(crate) fn stalled(&self, now: Instant) -> bool {
         now.saturating_duration_since(self.last) > self.limit
     }
+}
 
-    /// The limit.
-    pub(crate) fn limit(&self) -> Duration {
-        self.limit
+/// What the supervisor saw of one live child during a stall: its park word and what the kernel
+/// says of it (`/proc/<pid>/stat` and `schedstat`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Look {
+    /// The tick it is parked waiting for, or None when it is not parked (computing, asleep
+    /// elsewhere, or stopped before it could park).
+    pub(crate) parked: Option<u64>,
+    /// The kernel's one-letter state: R running, S sleeping, D in I/O, T/t stopped, Z dead.
+    pub(crate) state: char,
+    /// Nanoseconds it has spent runnable but waiting for a CPU, when the kernel keeps it.
+    pub(crate) run_delay_ns: Option<u64>,
+}
+
+/// Why a stalled run has not moved, from two looks at every live child a window apart.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum Verdict {
+    /// Child `index` stopped making progress; `why` says how.
+    Hung { index: usize, why: &'static str },
+    /// Someone who has work waited for a CPU: the machine is busy, not the run broken.
+    Starved,
+    /// Every child was parked both times: each waits for another (the list says for what).
+    AllWaiting,
+    /// Nothing conclusive (a child between two states): look again.
+    Unclear,
+}
+
+/// A child counts as starved if it spent this share of the window runnable but off-CPU.
+const STARVED_SHARE: f64 = 0.1;
+
+/// Judge a stall from `before` and `after`, looks at the same children `window` apart with no
+/// tick completed in between. A stopped child (SIGSTOP, a debugger) is hung whatever else is
+/// seen; a child asleep outside the lockstep both times, that did not wait for a CPU, is hung
+/// (it is neither parked for data nor computing); a child that has work but waited for a CPU
+/// means the machine is starved, and the run just goes slowly. Deadlines therefore measure
+/// progress, not wall time: a busy machine slows a run down, it never fails it.
+pub(crate) fn judge(before: &[Look], after: &[Look], window: Duration) -> Verdict {
+    let stopped = |l: &Look| matches!(l.state, 'T' | 't');
+    let pairs = || before.iter().zip(after).enumerate();
+    if let Some((i, _)) = pairs().find(|(_, (b, a))| stopped(b) && stopped(a)) {
+        return Verdict::Hung {
+            index: i,
+            why: "is stopped (by a signal or a debugger)",
+        };
     }
+    let waited_for_cpu = |b: &Look, a: &Look| match (b.run_delay_ns, a.run_delay_ns) {
+        (Some(x), Some(y)) => {
+            y.saturating_sub(x) as f64 >= STARVED_SHARE * window.as_nanos() as f64
+        }
+        _ => false,
+    };
+    let asleep = |l: &Look| l.parked.is_none() && matches!(l.state, 'S' | 'I');
+    if let Some((i, _)) =
+        pairs().find(|(_, (b, a))| asleep(b) && asleep(a) && !waited_for_cpu(b, a))
+    {
+        return Verdict::Hung {
+            index: i,
+            why: "is running but publishes nothing (asleep outside the lockstep)",
+        };
+    }
+    let has_work = |b: &Look, a: &Look| {
+        waited_for_cpu(b, a) || (a.parked.is_none() && matches!(a.state, 'R' | 'D'))
+    };
+    if pairs().any(|(_, (b, a))| has_work(b, a)) {
+        return Verdict::Starved;
+    }
+    if before.iter().chain(after).all(|l| l.parked.is_some()) {
+        return Verdict::AllWaiting;
+    }
+    Verdict::Unclear
 }
 
 /// How often something happens in wall time (the registry's heartbeat for `shoal ps`).
@@ -460,5 +526,78 @@ mod tests {
         assert!(e.due(t0 + Duration::from_millis(600)));
         assert!(!e.due(t0 + Duration::from_millis(700)));
         assert!(e.due(t0 + Duration::from_millis(1200)));
+    }
+
+    fn look(parked: Option<u64>, state: char, run_delay_ms: u64) -> Look {
+        Look {
+            parked,
+            state,
+            run_delay_ns: Some(run_delay_ms * 1_000_000),
+        }
+    }
+
+    #[test]
+    fn a_stopped_child_is_hung_even_when_others_starve() {
+        let w = Duration::from_millis(300);
+        let before = [
+            look(Some(5), 'S', 0),
+            look(Some(7), 'T', 10),
+            look(None, 'R', 0),
+        ];
+        let after = [
+            look(Some(5), 'S', 0),
+            look(Some(7), 'T', 10),
+            look(None, 'R', 200),
+        ];
+        assert_eq!(
+            judge(&before, &after, w),
+            Verdict::Hung {
+                index: 1,
+                why: "is stopped (by a signal or a debugger)"
+            }
+        );
+        // Stopped in only one of the two looks: it was resumed, so not hung.
+        let resumed = [
+            look(Some(5), 'S', 0),
+            look(None, 'R', 10),
+            look(None, 'R', 200),
+        ];
+        assert_eq!(judge(&before, &resumed, w), Verdict::Starved);
+    }
+
+    #[test]
+    fn a_child_asleep_outside_the_lockstep_is_hung_unless_it_waited_for_a_cpu() {
+        let w = Duration::from_millis(300);
+        let before = [look(Some(5), 'S', 0), look(None, 'S', 100)];
+        let mute = [look(Some(5), 'S', 0), look(None, 'S', 129)];
+        assert!(matches!(
+            judge(&before, &mute, w),
+            Verdict::Hung { index: 1, .. }
+        ));
+        // 30 ms of 300 runnable but off-CPU: it was starved, it has work to do.
+        let starved = [look(Some(5), 'S', 0), look(None, 'S', 130)];
+        assert_eq!(judge(&before, &starved, w), Verdict::Starved);
+        // Parked the second time: it reached the lockstep's wait, nothing to blame it for.
+        let parked = [look(Some(5), 'S', 0), look(Some(6), 'S', 100)];
+        assert_eq!(judge(&before, &parked, w), Verdict::Unclear);
+    }
+
+    #[test]
+    fn a_runnable_child_means_a_busy_machine_and_all_parked_means_all_waiting() {
+        let w = Duration::from_millis(300);
+        let parked = [look(Some(5), 'S', 0), look(Some(6), 'S', 0)];
+        let running = [look(Some(5), 'S', 0), look(None, 'R', 0)];
+        let in_io = [look(Some(5), 'S', 0), look(None, 'D', 0)];
+        assert_eq!(judge(&parked, &running, w), Verdict::Starved);
+        assert_eq!(judge(&parked, &in_io, w), Verdict::Starved);
+        assert_eq!(judge(&parked, &parked, w), Verdict::AllWaiting);
+        // Without schedstat a sleeping unparked child is still judged on its state alone.
+        let no_stats = |parked, state| Look {
+            parked,
+            state,
+            run_delay_ns: None,
+        };
+        let a = [no_stats(Some(1), 'S'), no_stats(None, 'S')];
+        assert!(matches!(judge(&a, &a, w), Verdict::Hung { index: 1, .. }));
     }
 }
