@@ -349,6 +349,13 @@ fn beyond_real(sc: &Scenario, followers: &[FollowerMetrics]) -> Vec<String> {
     if beyond.is_empty() {
         return Vec::new();
     }
+    // A note is one line: a large swarm lists its first vehicles and counts the rest.
+    const LISTED: usize = 8;
+    let more = beyond.len().saturating_sub(LISTED);
+    beyond.truncate(LISTED);
+    if more > 0 {
+        beyond.push(format!("and {more} more vehicles"));
+    }
     vec![format!(
         "commanded forces beyond what the real vehicles' actuators give: {}; this run has no \
          thrust limit (tau_max with the real limits of docs/models.md §8.5 gives one)",

@@ -584,6 +584,18 @@ impl Parker {
         })
     }
 
+    /// After its last tick: say "waiting for tick `end`", a tick that never comes (so the
+    /// supervisor sees a parked process, not a hung one), and stay until the orchestrator ends
+    /// the run. A process that exited at once would take its publishers' unread samples with
+    /// it: iceoryx2 drops them when the publisher goes (the channel of a 150-follower swarm
+    /// lost the last tick's samples of the agents that had already exited).
+    pub(crate) fn linger(&mut self, end: u64, abandoned: &dyn Fn() -> bool) {
+        self.park.update_with_copy(ParkWord { tick: end });
+        while !abandoned() {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     /// Lost wake-ups the safety net rescued so far.
     pub(crate) fn rescued(&self) -> u64 {
         self.rescued

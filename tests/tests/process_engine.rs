@@ -287,6 +287,50 @@ fn an_agent_that_runs_but_publishes_nothing_is_named() {
     );
 }
 
+/// A line formation of `n` followers behind the leader, 10 abreast, USVs and AUVs alternating
+/// (the layout `shoal bench lockstep` generates), `duration_s` long.
+fn line_swarm(n: usize, duration_s: f64) -> String {
+    let mut s = format!(
+        "name = \"line-{n}\"\nseed = 1\ndt_s = 0.01\nduration_s = {duration_s:?}\n\n\
+         [metrics]\nwindow_s = [0.0, {duration_s:?}]\n\n\
+         [trigger]\nkind = \"dynamic\"\nhold = \"formation\"\n\n\
+         [control]\nreference = \"leader\"\n\n"
+    );
+    for id in 1..=n {
+        let (row, col) = ((id - 1) / 10, (id - 1) % 10);
+        let (kind, model, z) = if id % 2 == 0 {
+            ("auv", "remus100", 15.0)
+        } else {
+            ("usv", "otter", 0.0)
+        };
+        let (x, y) = (-40.0 * (row as f64 + 1.0), 25.0 * (col as f64 - 4.5));
+        s.push_str(&format!(
+            "[[vehicle]]\nid = {id}\nname = \"{} {id}\"\nkind = \"{kind}\"\nmodel = \"{model}\"\n\
+             offset_ned_m = [{x:?}, {y:?}, {z:?}]\nspread_m = 5.0\n\n",
+            kind.to_uppercase()
+        ));
+    }
+    s
+}
+
+// 150 followers are 154 processes: before every child stayed until the orchestrator released
+// it, the agents that exited first took their last samples with them and the run failed at
+// its last tick.
+#[test]
+fn a_150_follower_swarm_runs_to_its_end_equal_to_the_inline_engine() {
+    let _g = lock();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let scenario = tmp.path().join("line-150.toml");
+    std::fs::write(&scenario, line_swarm(150, 3.0)).expect("write the scenario");
+    let file = scenario.to_str().expect("path");
+    let inline = digest(&tmp.path().join("inline"), Some(file), "inline", &[]);
+    let processes = digest(&tmp.path().join("processes"), Some(file), "processes", &[]);
+    assert_eq!(processes, inline, "trace and channel digests");
+    let m = metrics(&tmp.path().join("processes"));
+    assert_eq!(m["complete"], true, "{m}");
+    assert_eq!(m["ticks"], 300, "{m}");
+}
+
 #[test]
 fn three_runs_at_once_each_equal_their_inline_run() {
     let _g = lock();
@@ -400,6 +444,12 @@ fn a_role_started_by_hand_exits_2_within_a_second() {
     let t0 = Instant::now();
     let out = shoal(&["plant", "--run", "deadbeef"], Duration::from_secs(5));
     assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
-    assert!(t0.elapsed() < Duration::from_millis(1500));
+    // Its start-up wait has a 1 s deadline; the bound adds 3 s of slack for a loaded machine
+    // (this test runs beside the heavy ones) and still tells "a second" from "forever".
+    assert!(
+        t0.elapsed() < Duration::from_secs(4),
+        "took {:?}",
+        t0.elapsed()
+    );
     assert!(String::from_utf8_lossy(&out.stderr).starts_with("error: "));
 }

@@ -189,6 +189,7 @@ pub(crate) fn run(
         }
     }
     hello.done(waiter.rescued(), [0; 32])?;
+    waiter.linger(args.ticks, abandoned);
     Ok(AgentEnd::Finished)
 }
 

@@ -156,6 +156,7 @@ pub(crate) fn run(
         ipc::send_slice(&events_pub, k, &events, "channel events")?;
     }
     hello.done(waiter.rescued(), core.digest())?;
+    waiter.linger(ticks, abandoned);
     Ok(())
 }
 

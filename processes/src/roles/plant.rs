@@ -231,5 +231,6 @@ pub(crate) fn run(
         .collect();
     ipc::send_slice(&records_pub, ticks, &final_records, "records")?;
     hello.done(waiter.rescued(), [0; 32])?;
+    waiter.linger(ticks, abandoned);
     Ok(())
 }

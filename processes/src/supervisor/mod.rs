@@ -232,14 +232,16 @@ impl Supervisor<'_> {
             .collect()
     }
 
-    /// The one-line error for a run that made no progress, from two looks `window` apart
-    /// (None: the machine is busy or the looks are inconclusive; the run goes on).
+    /// Judge a run that made no progress for `stalled`, from two looks LOOK_WINDOW apart: the
+    /// one-line error naming a hung child or the deadlock, or Ok with `Starved` (the machine is
+    /// busy) or `Unclear` (look again), on which the run goes on.
     fn judge_stall(
         &self,
         before: &[(usize, Look)],
         after: &[(usize, Look)],
-        at: String,
-    ) -> Result<Option<Verdict>, ProcessError> {
+        stalled: Duration,
+        at: &str,
+    ) -> Result<Verdict, ProcessError> {
         if after.is_empty() {
             return Err(ProcessError::Failed(format!(
                 "the run stalled {at}: every process has ended but the tick never completed"
@@ -247,7 +249,7 @@ impl Supervisor<'_> {
         }
         let same = before.len() == after.len() && before.iter().zip(after).all(|(b, a)| b.0 == a.0);
         if !same {
-            return Ok(Some(Verdict::Unclear));
+            return Ok(Verdict::Unclear);
         }
         let b: Vec<Look> = before.iter().map(|x| x.1).collect();
         let a: Vec<Look> = after.iter().map(|x| x.1).collect();
@@ -258,7 +260,7 @@ impl Supervisor<'_> {
                     "the {} process (pid {}) {why}: the run made no progress for {:.1} s {at}",
                     self.name_of(c.role),
                     c.pid(),
-                    (STALL + LOOK_WINDOW).as_secs_f64()
+                    stalled.as_secs_f64()
                 )))
             }
             Verdict::AllWaiting => {
@@ -278,7 +280,7 @@ impl Supervisor<'_> {
                     list.join(", ")
                 )))
             }
-            v => Ok(Some(v)),
+            v => Ok(v),
         }
     }
 
@@ -700,9 +702,10 @@ fn drive(
                 Some(s) if now.duration_since(s.at) < LOOK_WINDOW => suspicion = Some(s),
                 Some(s) => {
                     let looks = sup.look(&watches);
-                    match sup.judge_stall(&s.looks, &looks, at.clone())? {
-                        Some(Verdict::Starved) => {
-                            let starved = now.duration_since(last_tick_at);
+                    let stalled = now.duration_since(last_tick_at);
+                    match sup.judge_stall(&s.looks, &looks, stalled, &at)? {
+                        Verdict::Starved => {
+                            let starved = stalled;
                             if starved > STARVED_LIMIT {
                                 return Err(ProcessError::Failed(format!(
                                     "the run made no progress for {:.0} s {at}: the machine is \

@@ -154,11 +154,13 @@ impl Percentiles {
             return Percentiles::default();
         }
         let us = |ns: u64| ns as f64 / 1000.0;
+        // Read as measured, never clamped into order: the tests' ordering checks must be able
+        // to catch a mis-wired field.
         let p50 = h.value_at_quantile(0.50);
-        let p90 = h.value_at_quantile(0.90).max(p50);
-        let p99 = h.value_at_quantile(0.99).max(p90);
-        let p999 = h.value_at_quantile(0.999).max(p99);
-        let max = h.max().max(p999);
+        let p90 = h.value_at_quantile(0.90);
+        let p99 = h.value_at_quantile(0.99);
+        let p999 = h.value_at_quantile(0.999);
+        let max = h.max();
         Percentiles {
             p50_us: us(p50),
             p90_us: us(p90),
@@ -184,5 +186,30 @@ pub(crate) fn human_bytes(n: usize) -> String {
         format!("{} KiB", n >> 10)
     } else {
         format!("{n} B")
+    }
+}
+
+#[cfg(test)]
+mod percentile_tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_are_read_at_their_quantiles_in_microseconds() {
+        // 1 µs, 2 µs, … 1000 µs, once each: the q-quantile is q × 1000 µs.
+        let mut h = ns_histogram();
+        for us in 1..=1000u64 {
+            h.record(us * 1000).expect("in range");
+        }
+        let p = Percentiles::from_ns(&h);
+        // The histogram keeps 3 significant digits: each figure within 0.1 % of the exact one.
+        let near = |got: f64, want: f64| (got - want).abs() <= want * 1e-3;
+        assert!(near(p.p50_us, 500.0), "{p:?}");
+        assert!(near(p.p90_us, 900.0), "{p:?}");
+        assert!(near(p.p99_us, 990.0), "{p:?}");
+        assert!(near(p.p999_us, 999.0), "{p:?}");
+        assert!(near(p.max_us, 1000.0), "{p:?}");
+        assert!(near(p.mean_us, 500.5), "{p:?}");
+        assert_eq!(p.samples, 1000);
+        assert_eq!(Percentiles::from_ns(&ns_histogram()).samples, 0);
     }
 }
