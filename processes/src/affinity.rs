@@ -70,3 +70,53 @@ impl Drop for AffinityGuard {
         }
     }
 }
+
+/// `struct sched_attr` of sched_setattr(2).
+#[repr(C)]
+#[derive(Default)]
+struct SchedAttr {
+    size: u32,
+    policy: u32,
+    flags: u64,
+    nice: i32,
+    priority: u32,
+    runtime: u64,
+    deadline: u64,
+    period: u64,
+    util_min: u32,
+    util_max: u32,
+}
+
+/// Ask the scheduler for a time slice of `slice` for the calling thread, keeping its policy
+/// and nice value. On EEVDF (Linux ≥ 6.12) a `SCHED_OTHER` task's `sched_runtime` is its
+/// requested slice: a short one gives a woken lockstep process an earlier virtual deadline than
+/// a CPU hog's, so it runs sooner after its wake-up; it does not get more CPU over time.
+/// Unprivileged tasks may set it. Older kernels refuse or ignore the field: best effort.
+pub fn request_slice(slice: std::time::Duration) -> io::Result<()> {
+    let mut attr = SchedAttr::default();
+    let size = std::mem::size_of::<SchedAttr>() as u32;
+    // SAFETY: sched_getattr fills at most `size` bytes of the struct we own.
+    let got = unsafe {
+        libc::syscall(
+            libc::SYS_sched_getattr,
+            0,
+            &mut attr as *mut SchedAttr,
+            size,
+            0,
+        )
+    };
+    if got != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    if attr.policy != libc::SCHED_OTHER as u32 {
+        return Ok(());
+    }
+    attr.size = size;
+    attr.runtime = slice.as_nanos().min(u64::MAX as u128) as u64;
+    // SAFETY: sched_setattr reads the struct we own, whose size field is its size.
+    let set = unsafe { libc::syscall(libc::SYS_sched_setattr, 0, &attr as *const SchedAttr, 0) };
+    if set != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
+}

@@ -22,6 +22,26 @@ use crate::supervisor::layout_of;
 /// stopped or silent process within about 2 s and lets a starved one go slowly (up to a minute
 /// without a tick), so a child gives up on its own only if the supervisor cannot judge.
 const WAIT_DEADLINE: Duration = Duration::from_secs(90);
+/// The time slice every child asks the scheduler for. Beside CPU hogs a woken lockstep process
+/// otherwise waits out a hog's default slice (1.4 ms on two CPUs) at every hop: measured in one
+/// `shoal bench lockstep --load 2` each, the paper mission in the process engine ran at 355
+/// ticks/s loaded with the default slice and 2 015 with this one, for a quiet cost within the
+/// noise (medians of 5 quiet runs 21 437 against 20 756 ticks/s). 100 µs is the kernel's floor.
+const LOCKSTEP_SLICE: Duration = Duration::from_micros(100);
+/// Overrides LOCKSTEP_SLICE, in µs (0: keep the kernel's default), to measure the difference.
+const SLICE_VAR: &str = "SHOAL_SLICE_US";
+
+fn lockstep_slice() -> Option<Duration> {
+    let slice = match std::env::var(SLICE_VAR)
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+    {
+        Some(us) => Duration::from_micros(us),
+        None => LOCKSTEP_SLICE,
+    };
+    (!slice.is_zero()).then_some(slice)
+}
+
 /// The test hook that mutes one agent: `SHOAL_TEST_MUTE_AGENT=<agent id>:<tick>`.
 const MUTE_HOOK: &str = "SHOAL_TEST_MUTE_AGENT";
 
@@ -58,6 +78,10 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
     if let Some(cpu) = init.cpu {
         // Best effort: a refused affinity only costs speed.
         let _ = crate::affinity::pin_current_thread(cpu);
+    }
+    if let Some(slice) = lockstep_slice() {
+        // Best effort as well: a kernel without the request keeps its default slice.
+        let _ = crate::affinity::request_slice(slice);
     }
     let abandoned = || gone.is_gone();
     let (prefix, root) = (iox_prefix(run_id), iox_root(run_id));
