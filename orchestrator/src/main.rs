@@ -109,6 +109,13 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Role: one CPU-bound busy loop of `shoal bench lockstep --load N` (spins until killed;
+    /// refuses to run unless PARENT is its parent, and dies with it).
+    #[command(hide = true, name = "busy-loop")]
+    BusyLoop {
+        #[arg(long)]
+        parent: u32,
+    },
     /// Figures (PNG and SVG) and a self-contained report.html for a run folder.
     Report { run_dir: PathBuf },
     /// Run a grid of settings × seeds on the inline engine (all cores): sweep.csv (one row per
@@ -198,6 +205,10 @@ enum BenchWhat {
         /// Swarm sizes to run instead of 1,5,10,20,50,100 (--quick: 1,5,20), e.g. 1,5,200.
         #[arg(long, value_name = "LIST", value_delimiter = ',')]
         sizes: Option<Vec<usize>>,
+        /// Then run every case again beside N CPU-bound busy loops (processes of their own,
+        /// nice 0) and report loaded and quiet ticks/s and their ratio (0: no loaded phase).
+        #[arg(long, value_name = "N", default_value_t = 0)]
+        load: usize,
         /// Draw the figures (bench-*.png and .svg) into DIR and print the Markdown tables of
         /// BENCHMARKS.md instead of the table.
         #[arg(long, value_name = "DIR")]
@@ -279,6 +290,7 @@ fn main() -> ExitCode {
             ExitCode::from(bench::comm::peer_main(&args).clamp(0, 255) as u8)
         }
         Command::Bench { what } => bench_command(what),
+        Command::BusyLoop { parent } => ExitCode::from(bench::lockstep::busy_loop_main(parent)),
         Command::Ps => ExitCode::from(crate::live::ps_main()),
         Command::Sweep {
             scenario,
@@ -467,6 +479,9 @@ fn reproduce_command(seeds: &str, out: &std::path::Path) -> ExitCode {
     ExitCode::SUCCESS
 }
 
+/// `--load N` beyond this is a typo, not a load: it would fork that many spinning processes.
+const MAX_BUSY_LOOPS: usize = 64;
+
 fn bench_command(what: BenchWhat) -> ExitCode {
     use std::io::IsTerminal;
     let stop = match run::stop_on_signals() {
@@ -493,6 +508,7 @@ fn bench_command(what: BenchWhat) -> ExitCode {
             quick,
             repeats,
             sizes,
+            load,
             plot,
             from,
             comm,
@@ -510,10 +526,16 @@ fn bench_command(what: BenchWhat) -> ExitCode {
             if sizes.as_ref().is_some_and(|v| v.contains(&0)) {
                 return invalid("--sizes: every size must be at least 1 follower");
             }
+            if load > MAX_BUSY_LOOPS {
+                return invalid(format!(
+                    "--load {load}: at most {MAX_BUSY_LOOPS} busy loops (each keeps a CPU busy)"
+                ));
+            }
             let opts = bench::lockstep::LockstepOpts {
                 quick,
                 repeats,
                 sizes,
+                load,
                 progress: !json && std::io::stderr().is_terminal(),
                 ..Default::default()
             };

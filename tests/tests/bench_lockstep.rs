@@ -1,6 +1,7 @@
 //! `shoal bench lockstep --quick --json` and `shoal bench channel --quick --json` through the real
 //! binary: one JSON document each, of the agreed shape, every case present, sane numbers, both
-//! engines tracing the same run, and nothing of their runs left in /dev/shm. No timing is
+//! engines tracing the same run, and nothing of their runs left in /dev/shm. `--load 1` adds a
+//! loaded figure and its ratio to every row and leaves no busy loop behind. No timing is
 //! asserted (the machines are shared and noisy); the deadline only catches hangs.
 
 use std::collections::BTreeSet;
@@ -124,6 +125,10 @@ fn lockstep_quick_json_has_every_size_and_both_engines() {
             "both engines (and the instrumented loop) must trace the same run: {r}"
         );
         assert_eq!(text(r, "trace_digest").len(), 64, "{r}");
+        assert!(
+            r.get("loaded").is_none(),
+            "no loaded figures without --load: {r}"
+        );
         seen.insert((scenario, engine.to_string()));
     }
     for n in sizes {
@@ -155,6 +160,132 @@ fn lockstep_quick_json_has_every_size_and_both_engines() {
         );
     }
     assert!(doc["checks"].as_array().is_some_and(|c| !c.is_empty()));
+    assert!(
+        doc["settings"].get("loaded").is_none(),
+        "no loaded phase without --load"
+    );
+    let left = leftovers(&doc);
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+}
+
+/// Live processes running `shoal busy-loop` (any bench's), as (pid, argv). A zombie has an empty
+/// cmdline, so this sees only loops that still run.
+fn busy_loops() -> Vec<(u32, Vec<String>)> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in dir.filter_map(|e| e.ok()) {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let argv: Vec<String> = raw
+            .split(|&b| b == 0)
+            .filter(|a| !a.is_empty())
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if argv.get(1).is_some_and(|a| a == "busy-loop") {
+            out.push((pid, argv));
+        }
+    }
+    out
+}
+
+#[test]
+fn lockstep_quick_load_reports_loaded_and_quiet_speeds_and_leaves_no_busy_loop() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // The quickest subset: one swarm size (the paper scenario always runs), one busy loop.
+    let doc = run_json(&[
+        "bench", "lockstep", "--quick", "--sizes", "1", "--load", "1", "--json",
+    ]);
+    assert_eq!(text(&doc, "bench"), "lockstep");
+    let loaded = &doc["settings"]["loaded"];
+    assert_eq!(num(loaded, "busy_loops"), 1.0, "{loaded}");
+    let pids: Vec<u64> = loaded["pids"]
+        .as_array()
+        .expect("settings.loaded.pids")
+        .iter()
+        .map(|p| p.as_u64().expect("pid"))
+        .collect();
+    assert_eq!(pids.len(), 1, "{loaded}");
+    assert!(text(loaded, "command").contains("busy-loop"), "{loaded}");
+    assert!(num(loaded, "busy_loop_cpus") >= 0.0, "{loaded}");
+
+    let results = doc["results"].as_array().expect("results is an array");
+    let mut seen = BTreeSet::new();
+    for r in results {
+        let l = &r["loaded"];
+        assert!(l.is_object(), "every row has its loaded figures: {r}");
+        assert_eq!(num(l, "busy_loops"), 1.0, "{r}");
+        let quiet = num(l, "quiet_ticks_per_s");
+        assert!(quiet > 0.0, "{r}");
+        assert_eq!(
+            quiet,
+            num(r, "ticks_per_s"),
+            "quiet = the row's own speed: {r}"
+        );
+        let under_load = num(l, "ticks_per_s");
+        assert!(under_load > 0.0, "{r}");
+        let want = under_load / quiet;
+        let got = num(l, "ratio_to_quiet");
+        assert!(
+            (got - want).abs() <= 1e-9 * want.max(1.0),
+            "ratio_to_quiet {got}, speeds give {want}: {r}"
+        );
+        assert_eq!(num(l, "runs"), num(r, "repeats"), "{r}");
+        assert_eq!(
+            num(l, "finished"),
+            num(l, "runs"),
+            "every loaded run finished: {r}"
+        );
+        assert!(l["errors"].as_array().is_some_and(Vec::is_empty), "{r}");
+        assert_eq!(
+            text(l, "trace_digest"),
+            text(r, "trace_digest"),
+            "the loaded run traces the quiet one: {r}"
+        );
+        assert_eq!(l["same_trace_as_quiet"].as_bool(), Some(true), "{r}");
+        if text(r, "engine") == "processes" {
+            assert!(!l["run_ids"].as_array().expect("run_ids").is_empty(), "{r}");
+        }
+        seen.insert((
+            text(r, "scenario").to_string(),
+            text(r, "engine").to_string(),
+        ));
+    }
+    for scenario in ["swarm-1", "paper"] {
+        for engine in ["inline", "processes"] {
+            assert!(
+                seen.contains(&(scenario.to_string(), engine.to_string())),
+                "no {engine} row for {scenario}: {seen:?}"
+            );
+        }
+    }
+    let checks = doc["checks"].as_array().expect("checks");
+    let named = |part: &str| {
+        checks
+            .iter()
+            .find(|c| c["name"].as_str().is_some_and(|n| n.contains(part)))
+            .unwrap_or_else(|| panic!("no check naming {part:?} in {checks:?}"))
+    };
+    let paper = named("goal 0.20");
+    assert_eq!(num(paper, "limit"), 0.10, "the floor is the limit: {paper}");
+    let finished = named("loaded runs finished");
+    assert_eq!(finished["holds"].as_bool(), Some(true), "{finished}");
+
+    // The bench killed and reaped its loops before it printed the document.
+    let left = busy_loops();
+    assert!(left.is_empty(), "busy loops left running: {left:?}");
+    for pid in pids {
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        assert!(
+            !String::from_utf8_lossy(&cmdline).contains("busy-loop"),
+            "busy loop {pid} still there"
+        );
+    }
     let left = leftovers(&doc);
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }

@@ -34,6 +34,15 @@
 //!   is left out); the per-tick means pool the same ticks.
 //! * `startup_s`: the process engine's time before tick 0 (spawning and connecting every child,
 //!   median over the repeats); inline: building the cores and the first tick's set-up.
+//! * **`--load N`** (how the engines fare when other work fills the CPUs): after the
+//!   quiet runs above, the bench starts N CPU-bound busy loops ([`BusyLoops`]: `shoal
+//!   busy-loop`, each its own process, nice 0, SCHED_OTHER, unpinned, in the bench's session
+//!   and cgroup, so each loop weighs exactly as much with the scheduler as any one process of
+//!   the engine) and runs every case again, `repeats` times, both engines, beside them. Each row
+//!   gets `loaded`: the loaded median ticks/s, `ratio_to_quiet` = loaded / quiet medians, and
+//!   whether every loaded run finished and traced the quiet runs' digest. Only the real
+//!   engines run loaded (not the instrumented loop: the per-tick breakdown is the quiet one's).
+//!   Loaded runs that fail are recorded, not fatal: failing under load is what is measured.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -80,6 +89,8 @@ pub(crate) struct LockstepOpts {
     pub paper: bool,
     /// One line per finished case on stderr.
     pub progress: bool,
+    /// Busy loops of the loaded phase; 0 = no loaded phase (the bench as without `--load`).
+    pub load: usize,
 }
 
 impl Default for LockstepOpts {
@@ -90,6 +101,7 @@ impl Default for LockstepOpts {
             sizes: None,
             paper: true,
             progress: false,
+            load: 0,
         }
     }
 }
@@ -132,7 +144,59 @@ pub(crate) struct LockstepSettings {
     pub compute_metric: String,
     pub overhead_metric: String,
     pub load: Load,
+    /// `--load N`: the busy loops and the machine during the loaded phase; absent without it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loaded: Option<LoadedSettings>,
     pub elapsed_s: f64,
+}
+
+/// How the loaded phase of `--load N` was loaded: read back from the loops themselves, so that
+/// a loop that ran niced, under another policy or died shows here instead of flattering the
+/// ratio unseen.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct LoadedSettings {
+    pub busy_loops: usize,
+    /// What each loop runs (`<shoal> busy-loop --parent <bench pid>`).
+    pub command: String,
+    pub pids: Vec<u32>,
+    /// Each loop's nice value and scheduling policy right after it started (/proc/<pid>/stat).
+    pub nice: Vec<Option<i64>>,
+    pub policy: Vec<String>,
+    /// CPUs the loops used on average over the loaded phase (their CPU time / the phase's wall
+    /// time): close to min(N, CPUs) when nothing else wanted the CPUs, less when the engine won
+    /// its share.
+    pub busy_loop_cpus: f64,
+    /// Loops still running when the phase ended (all of them unless someone killed one).
+    pub alive_at_end: usize,
+    /// The machine during the loaded phase (the loops count as this bench: they are its
+    /// children, reaped before this is read).
+    pub load: Load,
+    pub ratio_metric: String,
+}
+
+/// One engine on one case beside the busy loops of `--load N`.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct LoadedResult {
+    pub busy_loops: usize,
+    /// The row's `ticks_per_s` (the quiet runs' median), repeated so that the ratio reads alone.
+    pub quiet_ticks_per_s: f64,
+    /// Median over the loaded runs that finished (0 if none did).
+    pub ticks_per_s: f64,
+    pub ticks_per_s_runs: Vec<f64>,
+    /// `ticks_per_s` / `quiet_ticks_per_s`.
+    pub ratio_to_quiet: f64,
+    /// Loaded runs started and finished (the rest failed: `errors`).
+    pub runs: usize,
+    pub finished: usize,
+    pub errors: Vec<String>,
+    /// The first finished loaded run's trace digest.
+    pub trace_digest: String,
+    /// Whether every loaded run finished with the quiet runs' digest (the row's `trace_digest`).
+    pub same_trace_as_quiet: bool,
+    /// Process engine: lost wake-ups over every process of every loaded run.
+    pub rescued_wakeups: Option<u64>,
+    /// Process engine: the loaded runs' ids.
+    pub run_ids: Vec<String>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -197,6 +261,9 @@ pub(crate) struct LockstepResult {
     pub deliveries: u64,
     /// Process rows: the run ids (iceoryx2 prefix `shoal_<id>_`; all were removed).
     pub run_ids: Vec<String>,
+    /// `--load N`: the same case beside the busy loops; absent without it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loaded: Option<LoadedResult>,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -317,6 +384,171 @@ impl Load {
             self.others_busy_cpus,
             self.steal_fraction * 100.0
         )
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Busy loops of `--load N`
+
+/// The hidden subcommand that runs one busy loop ([`busy_loop_main`]).
+pub(crate) const BUSY_LOOP_COMMAND: &str = "busy-loop";
+
+/// `shoal busy-loop --parent PID`: spin on a counter until killed. Started only by
+/// [`BusyLoops`]; refuses to run unless PID is its parent, and dies with that parent, so a loop
+/// typed by hand or orphaned cannot keep a CPU busy for ever.
+pub(crate) fn busy_loop_main(parent: u32) -> u8 {
+    // Already set by the bench before exec; again here for a loop started any other way.
+    // SAFETY: prctl(PR_SET_PDEATHSIG) only sets a flag of this process.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) };
+    // SAFETY: getppid has no preconditions.
+    let ppid = unsafe { libc::getppid() };
+    if ppid as u32 != parent {
+        eprintln!(
+            "error: busy-loop: pid {parent} is not this process's parent (the loops are started \
+             by `shoal bench lockstep --load N`)"
+        );
+        return 2;
+    }
+    // black_box: the compiler may neither drop the loop's work nor turn it into a pause.
+    let mut n: u64 = 0;
+    loop {
+        n = std::hint::black_box(n.wrapping_add(1));
+    }
+}
+
+/// The CPU-bound busy loops of the loaded phase: child processes of the bench (this binary's
+/// hidden `busy-loop` subcommand), killed and reaped on drop – at the end of the phase, on an
+/// error and on Ctrl-C (the bench's `Stop` ends the running case and unwinds through here) –
+/// and killed by the kernel if the bench dies any other way (`PR_SET_PDEATHSIG`, which fires
+/// when the spawning *thread* ends: the bench runs on the thread that calls `run_until` and
+/// keeps this guard there).
+///
+/// Nothing may flatter the loaded figures: each loop is set to SCHED_OTHER at nice 0 before it
+/// runs, stays in the bench's session, process group and cgroup (a new session would get its
+/// own autogroup, and the scheduler would then split the CPUs between the bench and *all* loops
+/// as two equal groups, whatever N is), and is not pinned. What each loop really got is read
+/// back ([`LoadedSettings`]).
+pub(crate) struct BusyLoops {
+    children: Vec<std::process::Child>,
+    started: Instant,
+}
+
+/// nice, policy and CPU seconds of a process, from `/proc/<pid>/stat`.
+fn proc_sched(pid: u32) -> Option<(i64, u32, f64)> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which may hold spaces and parentheses): field 3 onwards.
+    let rest = s.get(s.rfind(')')? + 1..)?;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let field = |n: usize| f.get(n - 3).copied();
+    let utime: u64 = field(14)?.parse().ok()?;
+    let stime: u64 = field(15)?.parse().ok()?;
+    let nice: i64 = field(19)?.parse().ok()?;
+    let policy: u32 = field(41)?.parse().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    Some((nice, policy, (utime + stime) as f64 / hz))
+}
+
+fn policy_name(p: u32) -> String {
+    match p as i32 {
+        libc::SCHED_OTHER => "SCHED_OTHER".into(),
+        libc::SCHED_FIFO => "SCHED_FIFO".into(),
+        libc::SCHED_RR => "SCHED_RR".into(),
+        libc::SCHED_BATCH => "SCHED_BATCH".into(),
+        libc::SCHED_IDLE => "SCHED_IDLE".into(),
+        _ => format!("policy {p}"),
+    }
+}
+
+impl BusyLoops {
+    /// Start `n` loops; the ones already started are killed if a later one fails to start.
+    pub(crate) fn start(n: usize) -> Result<Self> {
+        use std::os::unix::process::CommandExt as _;
+        let exe = std::env::current_exe().context("locating the current executable")?;
+        let parent = std::process::id();
+        let mut loops = BusyLoops {
+            children: Vec::with_capacity(n),
+            started: Instant::now(),
+        };
+        for k in 0..n {
+            let mut cmd = std::process::Command::new(&exe);
+            cmd.args([BUSY_LOOP_COMMAND, "--parent", &parent.to_string()])
+                .stdin(std::process::Stdio::null())
+                .stdout(std::process::Stdio::null());
+            // SAFETY: only async-signal-safe system calls, between fork and exec in the child.
+            unsafe {
+                cmd.pre_exec(move || {
+                    if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    // The bench may have died between fork and prctl: nobody would kill us.
+                    if libc::getppid() as u32 != parent {
+                        return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+                    }
+                    // Whatever the bench runs at, the loops run as ordinary work. Either call
+                    // fails only if the bench itself runs niced or SCHED_IDLE and may not undo
+                    // it; the loops then share the bench's own setting, which is read back and
+                    // checked.
+                    let param = libc::sched_param { sched_priority: 0 };
+                    let _ = libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+                    let _ = libc::setpriority(libc::PRIO_PROCESS, 0, 0);
+                    Ok(())
+                });
+            }
+            let child = cmd.spawn().with_context(|| {
+                format!("starting busy loop {} of {n} ({})", k + 1, exe.display())
+            })?;
+            loops.children.push(child);
+        }
+        loops.started = Instant::now();
+        Ok(loops)
+    }
+
+    pub(crate) fn pids(&self) -> Vec<u32> {
+        self.children.iter().map(std::process::Child::id).collect()
+    }
+
+    /// Each loop's (nice, policy) as the kernel has it now (`None`: unreadable, i.e. gone).
+    fn sched(&self) -> Vec<Option<(i64, u32)>> {
+        self.pids()
+            .into_iter()
+            .map(|pid| proc_sched(pid).map(|(n, p, _)| (n, p)))
+            .collect()
+    }
+
+    /// Stop the loops: (CPUs they used on average since they started, loops still alive).
+    fn finish(mut self) -> (f64, usize) {
+        let cpu_s: f64 = self
+            .pids()
+            .into_iter()
+            .filter_map(|pid| proc_sched(pid).map(|(_, _, s)| s))
+            .sum();
+        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
+        let alive = self
+            .children
+            .iter_mut()
+            .map(|c| matches!(c.try_wait(), Ok(None)))
+            .filter(|&running| running)
+            .count();
+        self.stop();
+        (cpu_s / elapsed, alive)
+    }
+
+    /// SIGKILL every loop, then reap them all (killing first so that they stop together).
+    fn stop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+        }
+        for c in &mut self.children {
+            let _ = c.wait();
+        }
+        self.children.clear();
+    }
+}
+
+impl Drop for BusyLoops {
+    fn drop(&mut self) {
+        self.stop();
     }
 }
 
@@ -795,6 +1027,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
                 deliveries: comm.deliveries,
                 run_ids: ids,
                 rescued_wakeups: rescued,
+                loaded: None,
             }
         };
         let inline_row = row(
@@ -849,12 +1082,18 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
         results.push(inline_row);
         results.push(proc_row);
     }
+    let loaded = if opts.load > 0 {
+        let (settings, more) = loaded_phase(opts, &cases, repeats, &mut results, &mut tmp, stop)?;
+        notes.extend(more);
+        Some(settings)
+    } else {
+        None
+    };
     drop(tmp);
-    let left = leftover_shm(
-        results
-            .iter()
-            .flat_map(|r| r.run_ids.iter().map(String::as_str)),
-    );
+    let left = leftover_shm(results.iter().flat_map(|r| {
+        let loaded = r.loaded.iter().flat_map(|l| l.run_ids.iter());
+        r.run_ids.iter().chain(loaded).map(String::as_str)
+    }));
     if !left.is_empty() {
         notes.push(format!("left in /dev/shm: {}", left.join(", ")));
     }
@@ -908,12 +1147,181 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
                           handoff and loop bookkeeping"
             .into(),
         load,
+        loaded,
         elapsed_s: started.elapsed().as_secs_f64(),
     };
     let mut doc = BenchDoc::new("lockstep", settings, results);
     doc.checks = checks(&doc.results);
+    if let Some(l) = &doc.settings.loaded {
+        doc.checks.extend(loaded_checks(&doc.results, l));
+    }
     doc.notes = notes;
     Ok(doc)
+}
+
+/// The loaded phase of `--load N`: start the busy loops, run every case again (both engines,
+/// `repeats` times, interleaved like the quiet runs) and attach the figures to the quiet rows
+/// in `results`. Returns the phase's settings and its notes. The loops are stopped before this
+/// returns, whichever way it returns.
+fn loaded_phase(
+    opts: &LockstepOpts,
+    cases: &[Case],
+    repeats: usize,
+    results: &mut [LockstepResult],
+    tmp: &mut TempRuns,
+    stop: &Stop,
+) -> Result<(LoadedSettings, Vec<String>)> {
+    let meter = LoadMeter::start();
+    let busy = BusyLoops::start(opts.load)?;
+    let pids = busy.pids();
+    let sched = busy.sched();
+    let described: Vec<String> = pids
+        .iter()
+        .zip(&sched)
+        .map(|(pid, s)| match s {
+            Some((n, p)) => format!("pid {pid} nice {n} {}", policy_name(*p)),
+            None => format!("pid {pid} unreadable"),
+        })
+        .collect();
+    // Always (not only with `progress`): the loaded phase is the long one, and a log should say
+    // which processes were the load and how they were scheduled.
+    eprintln!(
+        "bench lockstep: loaded phase: {} case(s) × {repeats} again beside {} busy loop(s) ({})",
+        cases.len(),
+        opts.load,
+        described.join(", ")
+    );
+    for (ci, case) in cases.iter().enumerate() {
+        let plan = crate::plan::build(&case.scenario);
+        let mut inline_runs = LoadedRuns::default();
+        let mut proc_runs = LoadedRuns::default();
+        for _ in 0..repeats {
+            if stop.requested() {
+                return Err(Interrupted.into());
+            }
+            match inline_once(&plan, tmp, stop) {
+                Ok(r) => inline_runs.finished(r.ticks_per_s, r.digest),
+                Err(e) if e.is::<Interrupted>() => return Err(e),
+                Err(e) => inline_runs.failed(&e),
+            }
+            match process_once(&plan, tmp, stop) {
+                Ok(p) => {
+                    proc_runs.finished(p.ticks_per_s, p.digest);
+                    proc_runs.rescued += p.rescued;
+                    proc_runs.run_ids.push(p.run_id);
+                }
+                Err(e) if e.is::<Interrupted>() => return Err(e),
+                Err(e) => proc_runs.failed(&e),
+            }
+        }
+        let name = &case.scenario.name;
+        let mut ratios = [0.0; 2];
+        for (i, (engine, runs)) in [("inline", inline_runs), ("processes", proc_runs)]
+            .into_iter()
+            .enumerate()
+        {
+            let Some(row) = results
+                .iter_mut()
+                .find(|r| r.scenario == *name && r.engine == engine)
+            else {
+                bail!("bench lockstep: no quiet {engine} row for {name}");
+            };
+            let l = runs.result(opts.load, row, engine == "processes");
+            ratios[i] = l.ratio_to_quiet;
+            row.loaded = Some(l);
+        }
+        if opts.progress {
+            eprintln!(
+                "[{}/{}] {name:<10} beside {} busy loop(s): inline {:.3}× quiet, processes \
+                 {:.3}× quiet",
+                ci + 1,
+                cases.len(),
+                opts.load,
+                ratios[0],
+                ratios[1],
+            );
+        }
+    }
+    let (busy_loop_cpus, alive_at_end) = busy.finish();
+    let load = meter.finish();
+    let mut notes = vec![format!("loaded phase: {}", load.describe())];
+    let niced: Vec<&String> = described
+        .iter()
+        .zip(&sched)
+        .filter(|(_, s)| !matches!(s, Some((0, p)) if *p as i32 == libc::SCHED_OTHER))
+        .map(|(d, _)| d)
+        .collect();
+    if !niced.is_empty() {
+        notes.push(format!(
+            "busy loops not at nice 0, SCHED_OTHER (the bench's own setting, which it may not \
+             undo): {}",
+            niced
+                .iter()
+                .map(|d| d.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    let exe = std::env::current_exe().map_or_else(|_| "shoal".into(), |p| p.display().to_string());
+    let settings = LoadedSettings {
+        busy_loops: opts.load,
+        command: format!("{exe} {BUSY_LOOP_COMMAND} --parent {}", std::process::id()),
+        pids,
+        nice: sched.iter().map(|s| s.map(|(n, _)| n)).collect(),
+        policy: sched
+            .iter()
+            .map(|s| s.map_or_else(|| "unknown".into(), |(_, p)| policy_name(p)))
+            .collect(),
+        busy_loop_cpus,
+        alive_at_end,
+        load,
+        ratio_metric: "loaded.ticks_per_s: median ticks / tick-loop wall time of the runs beside \
+                       the busy loops; loaded.ratio_to_quiet = loaded / quiet medians of the \
+                       same engine and case, measured in the same bench run"
+            .into(),
+    };
+    Ok((settings, notes))
+}
+
+/// The loaded runs of one engine on one case.
+#[derive(Default)]
+struct LoadedRuns {
+    tps: Vec<f64>,
+    digests: Vec<String>,
+    errors: Vec<String>,
+    rescued: u64,
+    run_ids: Vec<String>,
+}
+
+impl LoadedRuns {
+    fn finished(&mut self, ticks_per_s: f64, digest: String) {
+        self.tps.push(ticks_per_s);
+        self.digests.push(digest);
+    }
+
+    fn failed(&mut self, e: &anyhow::Error) {
+        self.errors.push(format!("{e:#}"));
+    }
+
+    /// The figures beside the quiet `row` of the same engine and case.
+    fn result(self, busy_loops: usize, row: &LockstepResult, processes: bool) -> LoadedResult {
+        let tps = median(&self.tps);
+        let same = self.errors.is_empty() && self.digests.iter().all(|d| *d == row.trace_digest);
+        LoadedResult {
+            busy_loops,
+            quiet_ticks_per_s: row.ticks_per_s,
+            ticks_per_s: tps,
+            ratio_to_quiet: tps / row.ticks_per_s.max(1e-12),
+            runs: self.tps.len() + self.errors.len(),
+            finished: self.tps.len(),
+            errors: self.errors,
+            trace_digest: self.digests.first().cloned().unwrap_or_default(),
+            same_trace_as_quiet: same,
+            rescued_wakeups: processes.then_some(self.rescued),
+            ticks_per_s_runs: self.tps,
+            run_ids: self.run_ids,
+        }
+    }
 }
 
 /// /dev/shm entries of the given process-engine runs that are still there.
@@ -971,16 +1379,114 @@ fn checks(rs: &[LockstepResult]) -> Vec<Check> {
     out
 }
 
+/// Goal and floor of the paper mission's loaded / quiet ratio in the process engine (the project's lockstep-speed goals):
+/// beside busy loops the lockstep's every hop may wait for a scheduler slice, and the engine
+/// should keep at least this share of its quiet speed.
+const PAPER_LOADED_GOAL: f64 = 0.20;
+const PAPER_LOADED_FLOOR: f64 = 0.10;
+
+/// The checks of `--load N`.
+fn loaded_checks(rs: &[LockstepResult], settings: &LoadedSettings) -> Vec<Check> {
+    let mut out = Vec::new();
+    let n = settings.busy_loops;
+    let loaded: Vec<(&LockstepResult, &LoadedResult)> = rs
+        .iter()
+        .filter_map(|r| r.loaded.as_ref().map(|l| (r, l)))
+        .collect();
+    let good = loaded
+        .iter()
+        .filter(|(_, l)| l.finished == l.runs && l.runs > 0 && l.same_trace_as_quiet)
+        .count();
+    let bad: Vec<String> = loaded
+        .iter()
+        .filter(|(_, l)| !(l.finished == l.runs && l.runs > 0 && l.same_trace_as_quiet))
+        .map(|(r, l)| {
+            format!(
+                "{} {}: {} of {} finished{}{}",
+                r.scenario,
+                r.engine,
+                l.finished,
+                l.runs,
+                if l.same_trace_as_quiet {
+                    ""
+                } else {
+                    ", trace differs from the quiet one"
+                },
+                l.errors
+                    .first()
+                    .map_or(String::new(), |e| format!(" ({e})"))
+            )
+        })
+        .collect();
+    out.push(Check::at_least(
+        "loaded runs finished with the quiet run's trace digest (cases × engines)",
+        good as f64 / loaded.len().max(1) as f64,
+        1.0,
+        if bad.is_empty() {
+            format!(
+                "{good} of {}: every loaded run finished, bit-identical to its quiet run",
+                loaded.len()
+            )
+        } else {
+            format!("{good} of {}; {}", loaded.len(), bad.join("; "))
+        },
+    ));
+    if let Some((r, l)) = loaded
+        .iter()
+        .find(|(r, _)| r.scenario == "paper" && r.engine == "processes")
+    {
+        out.push(Check::at_least(
+            &format!(
+                "process engine, paper scenario: loaded / quiet ticks/s beside {n} busy loop(s) \
+                 (goal {PAPER_LOADED_GOAL:.2}, floor {PAPER_LOADED_FLOOR:.2})"
+            ),
+            l.ratio_to_quiet,
+            PAPER_LOADED_FLOOR,
+            format!(
+                "{:.0} loaded against {:.0} quiet ticks/s ({} ticks × {}); goal {PAPER_LOADED_GOAL:.2} {}",
+                l.ticks_per_s,
+                l.quiet_ticks_per_s,
+                r.ticks,
+                r.repeats,
+                if l.ratio_to_quiet >= PAPER_LOADED_GOAL {
+                    "met"
+                } else {
+                    "not met"
+                }
+            ),
+        ));
+    }
+    let ordinary = settings
+        .nice
+        .iter()
+        .zip(&settings.policy)
+        .filter(|(nice, policy)| **nice == Some(0) && *policy == "SCHED_OTHER")
+        .count();
+    out.push(Check::at_least(
+        "busy loops at nice 0, SCHED_OTHER, running through the loaded phase",
+        ordinary.min(settings.alive_at_end) as f64 / n.max(1) as f64,
+        1.0,
+        format!(
+            "{ordinary} of {n} at nice 0 SCHED_OTHER, {} alive at the end, {:.2} CPUs used on \
+             average",
+            settings.alive_at_end, settings.busy_loop_cpus
+        ),
+    ));
+    out
+}
+
 impl BenchDoc<LockstepResult, LockstepSettings> {
     /// The human-readable table (what `shoal bench lockstep` prints without `--json`).
     pub(crate) fn table(&self) -> String {
         use std::fmt::Write as _;
         let h = &self.hardware;
         let mut s = String::new();
+        let loaded = self.settings.loaded.as_ref();
         let _ = writeln!(
             s,
-            "shoal bench lockstep{} — {}; {} repeat(s) per case, medians",
+            "shoal bench lockstep{}{} — {}; {} repeat(s) per case, medians",
             if self.settings.quick { " --quick" } else { "" },
+            loaded.map_or(String::new(), |l| format!(" --load {}", l.busy_loops)),
             h.summary(),
             self.settings.repeats
         );
@@ -989,7 +1495,15 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
             "latency per tick (µs, pooled over repeats); compute = plant + Σ agent steps; \
              critical = estimated critical path; overhead = mean latency − critical"
         );
-        let _ = writeln!(
+        if let Some(l) = loaded {
+            let _ = writeln!(
+                s,
+                "loaded = ticks/s of the same case beside {} busy loop(s) (`shoal busy-loop`, \
+                 nice 0, SCHED_OTHER; {:.2} CPUs used), ×quiet = loaded / quiet ticks/s",
+                l.busy_loops, l.busy_loop_cpus
+            );
+        }
+        let _ = write!(
             s,
             "\n{:<10} {:<10} {:>4} {:>5} {:>6} | {:>9} {:>7} | {:>8} {:>8} {:>8} {:>8} {:>9} | {:>8} {:>8} {:>8} {:>8} | {:>7} {:>7}",
             "scenario",
@@ -1011,8 +1525,12 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
             "startup",
             "rescued"
         );
+        if loaded.is_some() {
+            let _ = write!(s, " | {:>9} {:>7}", "loaded", "×quiet");
+        }
+        let _ = writeln!(s);
         for r in &self.results {
-            let _ = writeln!(
+            let _ = write!(
                 s,
                 "{:<10} {:<10} {:>4} {:>5} {:>6} | {:>9.0} {:>7.3} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1} | {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.2}s {:>7}",
                 r.scenario,
@@ -1034,6 +1552,14 @@ impl BenchDoc<LockstepResult, LockstepSettings> {
                 r.startup_s,
                 r.rescued_wakeups.map_or("–".to_string(), |n| n.to_string())
             );
+            if let Some(l) = &r.loaded {
+                if l.finished == 0 {
+                    let _ = write!(s, " | {:>9} {:>7}", "failed", "–");
+                } else {
+                    let _ = write!(s, " | {:>9.0} {:>7.3}", l.ticks_per_s, l.ratio_to_quiet);
+                }
+            }
+            let _ = writeln!(s);
         }
         let _ = writeln!(s);
         super::write_footer(
@@ -1072,6 +1598,26 @@ mod tests {
         assert_eq!(real.digest, timed.digest);
         assert_eq!(pool.n, plan.ticks - 1);
         assert!(pool.compute_sum > 0.0 && pool.latency_sum >= pool.compute_sum);
+    }
+
+    #[test]
+    fn proc_stat_gives_the_nice_and_policy_the_kernel_reports() {
+        let Some((nice, policy, cpu_s)) = proc_sched(std::process::id()) else {
+            panic!("/proc/<pid>/stat of this process unreadable");
+        };
+        // SAFETY: neither call has preconditions; both read this thread's settings, which it
+        // inherited from the process's main thread.
+        let (want_nice, want_policy) = unsafe {
+            (
+                libc::getpriority(libc::PRIO_PROCESS, 0),
+                libc::sched_getscheduler(0),
+            )
+        };
+        assert_eq!(nice, i64::from(want_nice));
+        assert_eq!(policy as i32, want_policy);
+        assert!(cpu_s >= 0.0);
+        assert_eq!(policy_name(libc::SCHED_OTHER as u32), "SCHED_OTHER");
+        assert!(proc_sched(u32::MAX).is_none());
     }
 
     #[test]
