@@ -250,12 +250,18 @@ impl RunServices {
             .enable_safe_overflow(false)
             .create()
             .map_err(err(names::COMMANDS))?;
+        // A sender of samples that receives nothing (the leader; every agent of an open-loop
+        // run) is held back by the plant, not by the channel: the plant runs up to a grant
+        // window ahead of the recorder, which waits for the channel. So up to a window of
+        // samples per sender may wait for the channel, and a full buffer would drop one for
+        // ever (the channel then waits for it: a deadlock seen on a busy machine). The
+        // stream buffer, two windows, holds them all.
         let samples = ps(names::SAMPLES)?
             .publish_subscribe::<SampleMsg>()
             .max_publishers(n_agents.max(1))
             .max_subscribers(1)
             .max_nodes(nodes)
-            .subscriber_max_buffer_size(4)
+            .subscriber_max_buffer_size(stream)
             .enable_safe_overflow(false)
             .create()
             .map_err(err(names::SAMPLES))?;
@@ -632,10 +638,15 @@ impl Parker {
                 return Err(WaitError::Abandoned);
             }
             let slept = Instant::now();
-            let woken = listener
-                .timed_wait(|_| {}, slice)
-                .map_err(err("waiting on the listener"))?;
-            timed_out.set(woken == 0 && slept.elapsed() >= SAFETY_NET);
+            match listener.timed_wait(|_| {}, slice) {
+                Ok(woken) => timed_out.set(woken == 0 && slept.elapsed() >= SAFETY_NET),
+                // A signal ended the block (SIGCONT after a SIGSTOP, Ctrl-Z then fg): neither a
+                // wake-up nor a lost one; the loop looks at the data again.
+                Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+                    timed_out.set(false);
+                }
+                Err(e) => return Err(err("waiting on the listener")(e).into()),
+            }
             Ok(None)
         });
         self.park.update_with_copy(ParkWord { tick: NOT_PARKED });

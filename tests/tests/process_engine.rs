@@ -331,6 +331,57 @@ fn a_150_follower_swarm_runs_to_its_end_equal_to_the_inline_engine() {
     assert_eq!(m["ticks"], 300, "{m}");
 }
 
+// In an open-loop run nobody waits for the channel's deliveries, so only the grant window holds
+// the agents back: a channel paused for 0.5 s at 50× (2 500 ticks) falls a whole window (1 000
+// ticks) behind. With a sample buffer shorter than the window the leader's samples were
+// dropped and the run deadlocked; now the channel catches up and the trace is the inline one.
+#[test]
+fn a_channel_that_falls_a_window_behind_loses_no_sample() {
+    let _g = lock();
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let scenario = shoal_tests::repo_path("scenarios/open-loop-manoeuvre.toml");
+    let file = scenario.to_str().expect("path");
+    let inline = digest(&tmp.path().join("inline"), Some(file), "inline", &[]);
+    let out = tmp.path().join("processes");
+    let run = Background::start(&[
+        "run",
+        file,
+        "--pace",
+        "50x",
+        "--quiet",
+        "--no-report",
+        "--out",
+        out.to_str().expect("path"),
+    ]);
+    let id = run.run_id.clone();
+    assert!(
+        eventually(Duration::from_secs(10), || run_children(&id).len() == 6),
+        "{:?}",
+        run_children(&id)
+    );
+    let channel = run_children(&id)
+        .into_iter()
+        .find(|(_, argv)| argv.get(1).map(String::as_str) == Some("channel"))
+        .expect("a channel process")
+        .0
+        .to_string();
+    let signal = |sig: &str| {
+        let ok = std::process::Command::new("kill")
+            .args([sig, &channel])
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "kill {sig} {channel}");
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    signal("-STOP");
+    // Shorter than the 1.5 s after which a stopped process is judged hung.
+    std::thread::sleep(Duration::from_millis(500));
+    signal("-CONT");
+    let (code, stderr, _) = run.wait(Duration::from_secs(120));
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_eq!(digests(&out), inline, "trace and channel digests");
+}
+
 #[test]
 fn three_runs_at_once_each_equal_their_inline_run() {
     let _g = lock();

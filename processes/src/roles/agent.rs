@@ -112,6 +112,8 @@ pub(crate) fn run(
 
     let mut inbox: Vec<Delivery> = Vec::with_capacity(64);
     let mut own: Option<VehicleState> = None;
+    // The newest tick of the plant's states seen so far (the leader's clock).
+    let mut clock_through: Option<u64> = None;
     for k in args.start_tick..args.ticks {
         if !args.schedule.agent_alive(id, k) {
             hello.done(waiter.rescued(), [0; 32])?;
@@ -146,17 +148,30 @@ pub(crate) fn run(
                 },
             )?;
         }
+        // The plant waits for every vehicle's command, so a vehicle's agent is never more than a
+        // tick behind it and finds the states of tick k. The leader has no vehicle: in a run
+        // where nobody waits for its samples (open loop) the plant may run ahead of it by more
+        // than the states buffer holds, so for the leader the states are only a clock, and any
+        // tick at or past k says that tick k has come.
         waiter.wait(k, "states from the plant", deadline, abandoned, || {
+            if args.vehicle_slot.is_none() && clock_through.is_some_and(|t| t >= k) {
+                return Ok(true);
+            }
             while let Some(msg) = states_sub
                 .receive()
                 .map_err(|e| IpcError::new("states", e))?
             {
-                if msg.user_header().tick == k {
+                let tick = msg.user_header().tick;
+                clock_through = clock_through.max(Some(tick));
+                if tick == k {
                     if let Some(slot) = args.vehicle_slot
                         && let Some(s) = msg.payload().get(slot)
                     {
                         own = Some(*s);
                     }
+                    return Ok(true);
+                }
+                if args.vehicle_slot.is_none() && tick > k {
                     return Ok(true);
                 }
             }
