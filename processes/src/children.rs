@@ -24,6 +24,11 @@ pub(crate) struct ChildProc {
     pub(crate) status: Option<ExitStatus>,
     /// Whether its death is expected (a scripted `agent_crash`, or shutdown).
     pub(crate) expected_exit: bool,
+    /// Whether it said it is ready (its ports are open); until then it is starting up and
+    /// is not judged hung.
+    pub(crate) joined: bool,
+    /// Whether it said it has run its part (its last tick, or its scripted crash tick).
+    pub(crate) said_done: bool,
 }
 
 /// The argv of a role: the role first, then its run handle (docs/design.md §6.1).
@@ -87,6 +92,8 @@ impl ChildProc {
             log,
             status: None,
             expected_exit: false,
+            joined: false,
+            said_done: false,
         })
     }
 

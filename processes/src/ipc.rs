@@ -579,6 +579,8 @@ impl Parker {
     ) -> Result<Self, IpcError> {
         let (ev, bb) = open_wake_and_park(node, who)?;
         let listener = ev.listener_builder().create().map_err(err("listener"))?;
+        // One writer per park word: a restarted agent gets it only because its predecessor
+        // released it before it was killed (roles/agent.rs).
         let writer = bb.writer_builder().create().map_err(err("park writer"))?;
         let park = writer.entry::<ParkWord>(&0).map_err(err("park entry"))?;
         Ok(Self {

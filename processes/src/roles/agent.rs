@@ -116,7 +116,11 @@ pub(crate) fn run(
     let mut clock_through: Option<u64> = None;
     for k in args.start_tick..args.ticks {
         if !args.schedule.agent_alive(id, k) {
-            hello.done(waiter.rescued(), [0; 32])?;
+            // Release the park word before saying done: the orchestrator SIGKILLs us once we
+            // have, and a writer killed holding it would lock out the restarted agent.
+            let rescued = waiter.rescued();
+            drop(waiter);
+            hello.done(rescued, [0; 32])?;
             return Ok(AgentEnd::Crashed { tick: k });
         }
         if args.mute_at == Some(k) {

@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::Node;
 use shoal_engine::{Interrupted, LoopOutcome, RunPlan, Stop, TickSink};
-use shoal_protocol::lockstep::{Grant, PHASE_DONE, READY_CHANNEL, READY_PLANT, Ready, TickHeader};
+use shoal_protocol::lockstep::{
+    Grant, PHASE_DONE, PHASE_READY, READY_CHANNEL, READY_PLANT, Ready, TickHeader,
+};
 use shoal_protocol::{ScheduledFault, names};
 
 use crate::children::{ChildProc, shut_down};
@@ -226,6 +228,7 @@ impl Supervisor<'_> {
                         parked: watches.of(c.role).and_then(ParkWatch::parked),
                         state,
                         run_delay_ns,
+                        starting: !c.joined,
                     },
                 ))
             })
@@ -284,13 +287,44 @@ impl Supervisor<'_> {
         }
     }
 
-    fn act(&mut self, action: AgentAction) -> Result<(), ProcessError> {
+    /// The live child that sent `msg` (its role and id), if any.
+    fn sender_of(&mut self, msg: &Ready) -> Option<&mut ChildProc> {
+        let want = match msg.role {
+            READY_PLANT => ChildRole::Plant,
+            READY_CHANNEL => ChildRole::Channel,
+            _ => ChildRole::Agent { id: msg.id },
+        };
+        self.children
+            .iter_mut()
+            .find(|c| c.role == want && c.status.is_none() && !c.expected_exit && !c.said_done)
+    }
+
+    /// A scripted crash: SIGKILL the agent once it has said it stopped (it releases its park
+    /// word first, which its restarted successor needs), or after a second if it never says.
+    fn act(
+        &mut self,
+        action: AgentAction,
+        ready_sub: &ReadySubscriber,
+        reports: &mut DoneReports,
+    ) -> Result<(), ProcessError> {
         match action {
             AgentAction::Kill { vehicle } => {
+                let role = ChildRole::Agent { id: vehicle };
+                let until = Instant::now() + Duration::from_secs(1);
+                loop {
+                    drain_ready(ready_sub, self, reports)?;
+                    let waiting = self.children.iter_mut().any(|c| {
+                        c.role == role && !c.said_done && !c.expected_exit && c.poll().is_none()
+                    });
+                    if !waiting || Instant::now() >= until {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_micros(200));
+                }
                 for c in self
                     .children
                     .iter_mut()
-                    .filter(|c| c.role == ChildRole::Agent { id: vehicle } && c.status.is_none())
+                    .filter(|c| c.role == role && c.status.is_none())
                 {
                     c.expected_exit = true;
                     c.kill_and_reap();
@@ -453,11 +487,10 @@ fn start_children(
     // a child that hangs still ends the start-up within the limit of the last one that came up.
     let mut last_progress = setup_started;
     while ready < expected {
-        while ready_sub
-            .receive()
-            .map_err(|e| IpcError::new("ready", e))?
-            .is_some()
-        {
+        while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
+            if let Some(c) = sup.sender_of(&msg) {
+                c.joined = true;
+            }
             ready += 1;
             last_progress = Instant::now();
         }
@@ -493,6 +526,26 @@ impl DoneReports {
             self.channel_digest = Some(msg.channel_digest);
         }
     }
+}
+
+/// Take every message on the ready service: a child that says it is ready has joined, one that
+/// says it is done has run its part (and its report is kept).
+fn drain_ready(
+    ready_sub: &ReadySubscriber,
+    sup: &mut Supervisor<'_>,
+    reports: &mut DoneReports,
+) -> Result<(), ProcessError> {
+    while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
+        if let Some(c) = sup.sender_of(&msg) {
+            if msg.phase == PHASE_READY {
+                c.joined = true;
+            } else if msg.phase == PHASE_DONE {
+                c.said_done = true;
+            }
+        }
+        reports.take(sup, &msg);
+    }
+    Ok(())
 }
 
 /// After the last tick: every child's report, as each sends it when it is done (a child that
@@ -644,9 +697,7 @@ fn drive(
             assembler.events(msg.user_header().tick, msg.payload());
         }
         // Restarted agents say they are ready, crashed ones that they are done.
-        while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
-            reports.take(sup, &msg);
-        }
+        drain_ready(&ready_sub, sup, &mut reports)?;
         let mut moved = false;
         while let Some(t) = assembler.pop() {
             sink.tick(t.k, &t.records, &t.events)?;
@@ -662,7 +713,7 @@ fn drive(
         let t = next as f64 * dt;
 
         for action in crashes.due(next) {
-            sup.act(action)?;
+            sup.act(action, &ready_sub, &mut reports)?;
         }
 
         if let Some(states) = assembler.finished() {

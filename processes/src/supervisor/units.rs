@@ -282,6 +282,8 @@ pub(crate) struct Look {
     pub(crate) state: char,
     /// Nanoseconds it has spent runnable but waiting for a CPU, when the kernel keeps it.
     pub(crate) run_delay_ns: Option<u64>,
+    /// Started so recently (a restarted agent) that it may still be starting up: it has work.
+    pub(crate) starting: bool,
 }
 
 /// Why a stalled run has not moved, from two looks at every live child a window apart.
@@ -321,7 +323,7 @@ pub(crate) fn judge(before: &[Look], after: &[Look], window: Duration) -> Verdic
         }
         _ => false,
     };
-    let asleep = |l: &Look| l.parked.is_none() && matches!(l.state, 'S' | 'I');
+    let asleep = |l: &Look| l.parked.is_none() && !l.starting && matches!(l.state, 'S' | 'I');
     if let Some((i, _)) =
         pairs().find(|(_, (b, a))| asleep(b) && asleep(a) && !waited_for_cpu(b, a))
     {
@@ -331,7 +333,7 @@ pub(crate) fn judge(before: &[Look], after: &[Look], window: Duration) -> Verdic
         };
     }
     let has_work = |b: &Look, a: &Look| {
-        waited_for_cpu(b, a) || (a.parked.is_none() && matches!(a.state, 'R' | 'D'))
+        waited_for_cpu(b, a) || (a.parked.is_none() && (a.starting || matches!(a.state, 'R' | 'D')))
     };
     if pairs().any(|(_, (b, a))| has_work(b, a)) {
         return Verdict::Starved;
@@ -533,7 +535,31 @@ mod tests {
             parked,
             state,
             run_delay_ns: Some(run_delay_ms * 1_000_000),
+            starting: false,
         }
+    }
+
+    #[test]
+    fn a_child_still_starting_up_is_not_hung_but_has_work() {
+        let w = Duration::from_millis(300);
+        let parked = look(Some(5), 'S', 0);
+        let starting = Look {
+            starting: true,
+            ..look(None, 'S', 0)
+        };
+        assert_eq!(
+            judge(&[parked, starting], &[parked, starting], w),
+            Verdict::Starved
+        );
+        // Once parked it is judged like any other child.
+        let joined = Look {
+            starting: true,
+            ..look(Some(9), 'S', 0)
+        };
+        assert_eq!(
+            judge(&[parked, joined], &[parked, joined], w),
+            Verdict::AllWaiting
+        );
     }
 
     #[test]
@@ -596,6 +622,7 @@ mod tests {
             parked,
             state,
             run_delay_ns: None,
+            starting: false,
         };
         let a = [no_stats(Some(1), 'S'), no_stats(None, 'S')];
         assert!(matches!(judge(&a, &a, w), Verdict::Hung { index: 1, .. }));
