@@ -756,12 +756,11 @@ fn drive(
                     let stalled = now.duration_since(last_tick_at);
                     match sup.judge_stall(&s.looks, &looks, stalled, &at)? {
                         Verdict::Starved => {
-                            let starved = stalled;
-                            if starved > STARVED_LIMIT {
+                            if stalled > STARVED_LIMIT {
                                 return Err(ProcessError::Failed(format!(
                                     "the run made no progress for {:.0} s {at}: the machine is \
                                      too busy for it (its processes wait for a CPU)",
-                                    starved.as_secs_f64()
+                                    stalled.as_secs_f64()
                                 )));
                             }
                             // A busy machine, not a broken run: look again after STALL.
