@@ -245,13 +245,20 @@ impl Background {
             deadline,
             &format!("shoal run {}", self.run_id),
         );
-        // The reader thread sees end of file once the process is gone; give it a moment.
-        let until = Instant::now() + Duration::from_secs(2);
+        // The reader threads see end of file once the process is gone, each in its own time:
+        // read until they have (a loaded machine may take a while), not what has arrived so far.
+        let until = Instant::now() + Duration::from_secs(10);
         while std::sync::Arc::strong_count(&self.stderr) > 1 && Instant::now() < until {
             std::thread::sleep(Duration::from_millis(5));
         }
         let err = self.stderr_so_far();
-        let out: Vec<String> = self.stdout.try_iter().collect();
+        let mut out: Vec<String> = Vec::new();
+        while let Ok(line) = self
+            .stdout
+            .recv_timeout(until.saturating_duration_since(Instant::now()))
+        {
+            out.push(line);
+        }
         (status.code(), err, out.join("\n"))
     }
 
