@@ -679,6 +679,11 @@ impl ParkWatch {
     /// Watch the park word of process `who`.
     pub(crate) fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
         let (_, bb) = open_wake_and_park(node, who)?;
+        Self::on(&bb)
+    }
+
+    /// A reader of the park word held by `bb`.
+    fn on(bb: &Blackboard) -> Result<Self, IpcError> {
         let reader = bb.reader_builder().create().map_err(err("park reader"))?;
         let park = reader.entry::<ParkWord>(&0).map_err(err("park entry"))?;
         Ok(Self {
@@ -697,8 +702,7 @@ impl ParkWatch {
 /// A sender's handle on one receiver: its notifier and its park word.
 pub(crate) struct Waker {
     notifier: Notifier<Svc>,
-    _reader: Reader<Svc, u64>,
-    park: EntryHandle<Svc, u64, ParkWord>,
+    park: ParkWatch,
 }
 
 impl Waker {
@@ -706,12 +710,9 @@ impl Waker {
     pub(crate) fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
         let (ev, bb) = open_wake_and_park(node, who)?;
         let notifier = ev.notifier_builder().create().map_err(err("notifier"))?;
-        let reader = bb.reader_builder().create().map_err(err("park reader"))?;
-        let park = reader.entry::<ParkWord>(&0).map_err(err("park entry"))?;
         Ok(Self {
             notifier,
-            _reader: reader,
-            park,
+            park: ParkWatch::on(&bb)?,
         })
     }
 
@@ -719,8 +720,7 @@ impl Waker {
     /// or before it.
     pub(crate) fn wake(&mut self, tick: u64) -> Result<(), IpcError> {
         fence(Ordering::SeqCst);
-        let word = *self.park.get();
-        if word.tick != NOT_PARKED && word.tick <= tick {
+        if self.park.parked().is_some_and(|t| t <= tick) {
             self.notifier.notify().map_err(err("notify"))?;
         }
         Ok(())

@@ -294,6 +294,12 @@ impl Drop for Background {
 
 /// Processes whose command line names `--run <id>` (the children of that run), as (pid, argv).
 pub fn run_children(run_id: &str) -> Vec<(u32, Vec<String>)> {
+    processes_where(|argv| argv.windows(2).any(|w| w[0] == "--run" && w[1] == run_id))
+}
+
+/// Live processes whose argv satisfies `wanted`, as (pid, argv). A zombie has an empty
+/// cmdline, so this only sees live ones.
+pub fn processes_where(wanted: impl Fn(&[String]) -> bool) -> Vec<(u32, Vec<String>)> {
     let mut out = Vec::new();
     let Ok(dir) = std::fs::read_dir("/proc") else {
         return out;
@@ -310,8 +316,7 @@ pub fn run_children(run_id: &str) -> Vec<(u32, Vec<String>)> {
             .filter(|a| !a.is_empty())
             .map(|a| String::from_utf8_lossy(a).into_owned())
             .collect();
-        if argv.windows(2).any(|w| w[0] == "--run" && w[1] == run_id) {
-            // A zombie has an empty cmdline, so this only sees live ones.
+        if wanted(&argv) {
             out.push((pid, argv));
         }
     }

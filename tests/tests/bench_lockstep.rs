@@ -168,30 +168,9 @@ fn lockstep_quick_json_has_every_size_and_both_engines() {
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }
 
-/// Live processes running `shoal busy-loop` (any bench's), as (pid, argv). A zombie has an empty
-/// cmdline, so this sees only loops that still run.
+/// Live processes running `shoal busy-loop` (any bench's), as (pid, argv).
 fn busy_loops() -> Vec<(u32, Vec<String>)> {
-    let mut out = Vec::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return out;
-    };
-    for e in dir.filter_map(|e| e.ok()) {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
-            continue;
-        };
-        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let argv: Vec<String> = raw
-            .split(|&b| b == 0)
-            .filter(|a| !a.is_empty())
-            .map(|a| String::from_utf8_lossy(a).into_owned())
-            .collect();
-        if argv.get(1).is_some_and(|a| a == "busy-loop") {
-            out.push((pid, argv));
-        }
-    }
-    out
+    shoal_tests::processes_where(|argv| argv.get(1).is_some_and(|a| a == "busy-loop"))
 }
 
 #[test]

@@ -121,6 +121,27 @@ fn sigterm_exits_143_and_cleans_up() {
     assert!(run_children(&id).is_empty() && shm_entries(&id).is_empty());
 }
 
+/// The pid of run `id`'s child of `role` (and agent id, for an agent).
+fn child_pid(id: &str, role: &str, agent_id: Option<&str>) -> u32 {
+    run_children(id)
+        .into_iter()
+        .find(|(_, argv)| {
+            argv.get(1).map(String::as_str) == Some(role)
+                && agent_id.is_none_or(|a| argv.windows(2).any(|w| w[0] == "--id" && w[1] == a))
+        })
+        .unwrap_or_else(|| panic!("no {role} process"))
+        .0
+}
+
+/// `kill SIG PID`, which must succeed.
+fn send_signal(pid: u32, sig: &str) {
+    let ok = std::process::Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "kill {sig} {pid}");
+}
+
 /// What a test does to one child of a running simulation.
 #[derive(Clone, Copy)]
 enum Harm {
@@ -158,25 +179,11 @@ fn harm_child(role: &str, agent_id: Option<&str>, harm: Harm, expect_in_error: &
         run_children(&id)
     );
     std::thread::sleep(Duration::from_millis(700));
-    let victim = run_children(&id)
-        .into_iter()
-        .find(|(_, argv)| {
-            argv.get(1).map(String::as_str) == Some(role)
-                && agent_id.is_none_or(|a| argv.windows(2).any(|w| w[0] == "--id" && w[1] == a))
-        })
-        .unwrap_or_else(|| panic!("no {role} process"))
-        .0;
-    let signal = match harm {
-        Harm::Kill => Some("-9"),
-        Harm::Stop => Some("-STOP"),
-        Harm::Mute => None,
-    };
-    if let Some(sig) = signal {
-        let ok = std::process::Command::new("kill")
-            .args([sig, &victim.to_string()])
-            .status()
-            .is_ok_and(|s| s.success());
-        assert!(ok, "kill {sig} {victim}");
+    let victim = child_pid(&id, role, agent_id);
+    match harm {
+        Harm::Kill => send_signal(victim, "-9"),
+        Harm::Stop => send_signal(victim, "-STOP"),
+        Harm::Mute => {}
     }
     let t0 = Instant::now();
     let (code, stderr, _) = run.wait(Duration::from_secs(30));
@@ -359,19 +366,8 @@ fn a_channel_that_falls_a_window_behind_loses_no_sample() {
         "{:?}",
         run_children(&id)
     );
-    let channel = run_children(&id)
-        .into_iter()
-        .find(|(_, argv)| argv.get(1).map(String::as_str) == Some("channel"))
-        .expect("a channel process")
-        .0
-        .to_string();
-    let signal = |sig: &str| {
-        let ok = std::process::Command::new("kill")
-            .args([sig, &channel])
-            .status()
-            .is_ok_and(|s| s.success());
-        assert!(ok, "kill {sig} {channel}");
-    };
+    let channel = child_pid(&id, "channel", None);
+    let signal = |sig: &str| send_signal(channel, sig);
     std::thread::sleep(Duration::from_millis(300));
     signal("-STOP");
     // Shorter than the 1.5 s after which a stopped process is judged hung.

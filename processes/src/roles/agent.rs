@@ -158,9 +158,6 @@ pub(crate) fn run(
         // than the states buffer holds, so for the leader the states are only a clock, and any
         // tick at or past k says that tick k has come.
         waiter.wait(k, "states from the plant", deadline, abandoned, || {
-            if args.vehicle_slot.is_none() && clock_through.is_some_and(|t| t >= k) {
-                return Ok(true);
-            }
             while let Some(msg) = states_sub
                 .receive()
                 .map_err(|e| IpcError::new("states", e))?
@@ -175,11 +172,8 @@ pub(crate) fn run(
                     }
                     return Ok(true);
                 }
-                if args.vehicle_slot.is_none() && tick > k {
-                    return Ok(true);
-                }
             }
-            Ok(false)
+            Ok(args.vehicle_slot.is_none() && clock_through.is_some_and(|t| t >= k))
         })?;
 
         let t0 = Instant::now();
