@@ -10,7 +10,8 @@
 //! more, and blocks on its event listener. A sender publishes, fences, reads the receiver's park
 //! word and notifies only a parked receiver. The fence pair is Dekker's: either the receiver's
 //! re-check sees the data, or the sender sees the park word, so no wake-up is lost; a
-//! `timed_wait` of 100 ms is a safety net that is never needed in practice. No waiter spins:
+//! `timed_wait` of 100 ms is a safety net that is never needed in practice (a block that runs
+//! out, then finds the data and no late wake-up within one more net, counts as a lost one). No waiter spins:
 //! with more processes than cores a spinning waiter holds the core its producer needs.
 
 use std::cell::{Cell, RefCell};
@@ -604,6 +605,19 @@ impl Parker {
         }
     }
 
+    /// After a block that timed out and then found the data: was the wake-up lost, or only late?
+    /// A sender that published just as the block ended (or was preempted between its publish
+    /// and its notify) still notifies, because the park word stays set until this look is
+    /// over; its event arrives within one more net. Counting those as lost made a loaded CI machine
+    /// report a lost wake-up where the protocol had none.
+    fn wake_up_was_lost(&self) -> Result<bool, WaitError> {
+        match self.listener.timed_wait(|_| {}, SAFETY_NET) {
+            Ok(events) => Ok(events == 0),
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(err("waiting on the listener")(e).into()),
+        }
+    }
+
     /// Lost wake-ups the safety net rescued so far.
     pub(crate) fn rescued(&self) -> u64 {
         self.rescued
@@ -651,10 +665,15 @@ impl Parker {
             }
             Ok(None)
         });
+        // Still parked: a sender that published as the block ended sees that, and notifies.
+        let lost = match result {
+            Ok(()) if timed_out.get() => self.wake_up_was_lost(),
+            _ => Ok(false),
+        };
         self.park.update_with_copy(ParkWord { tick: NOT_PARKED });
         match result {
             Ok(()) => {
-                if timed_out.get() {
+                if lost? {
                     self.rescued += 1;
                 }
                 Ok(())
@@ -819,5 +838,93 @@ impl LiveFaultInbox {
             out.extend(self.drain()?);
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::registry::{iox_root, remove_iox_files};
+
+    /// One parker ("p") and its waker on a run of their own; its files go when it drops.
+    struct Pair {
+        run_id: String,
+        parker: Parker,
+        waker: Waker,
+        _services: (EventService, Blackboard),
+        _node: Node<Svc>,
+    }
+
+    impl Pair {
+        fn new(tag: &str) -> Self {
+            let run_id = format!("ut{tag}{}", std::process::id());
+            let cfg = run_config(&crate::registry::iox_prefix(&run_id), &iox_root(&run_id))
+                .expect("config");
+            let node = run_node(&cfg, "unit").expect("node");
+            let services = (
+                create_event(&node, &names::wake("p"), 1, 1).expect("event"),
+                create_blackboard(&node, &names::park("p"), 2, 1).expect("blackboard"),
+            );
+            let parker = Parker::open(&node, "p", WaitStrategy::LOCKSTEP).expect("parker");
+            let waker = Waker::open(&node, "p").expect("waker");
+            Self {
+                run_id,
+                parker,
+                waker,
+                _services: services,
+                _node: node,
+            }
+        }
+
+        /// Wait for tick 3, whose data turns up 250 ms in (after two blocks ran out); the
+        /// sender notifies then when `notify`, and never when not.
+        fn wait_for_data_after_two_nets(&mut self, notify: bool) -> Duration {
+            let start = Instant::now();
+            let waker = &mut self.waker;
+            self.parker
+                .wait(3, "data", Duration::from_secs(5), &|| false, || {
+                    let here = start.elapsed() >= Duration::from_millis(250);
+                    if here && notify {
+                        waker.wake(3)?;
+                    }
+                    Ok(here)
+                })
+                .expect("the data comes");
+            start.elapsed()
+        }
+    }
+
+    impl Drop for Pair {
+        fn drop(&mut self) {
+            remove_iox_files(&self.run_id);
+        }
+    }
+
+    #[test]
+    fn a_wake_up_that_never_comes_is_counted_as_lost() {
+        let mut pair = Pair::new("lost");
+        let took = pair.wait_for_data_after_two_nets(false);
+        assert_eq!(pair.parker.rescued(), 1);
+        // The look for a late wake-up waited one whole net for it.
+        assert!(took >= Duration::from_millis(250) + SAFETY_NET, "{took:?}");
+    }
+
+    #[test]
+    fn a_wake_up_that_comes_after_a_block_ran_out_is_late_not_lost() {
+        let mut pair = Pair::new("late");
+        pair.wait_for_data_after_two_nets(true);
+        assert_eq!(pair.parker.rescued(), 0);
+        // Its event was consumed: the next wait is not ended by it, and is no lost one either.
+        pair.wait_for_data_after_two_nets(true);
+        assert_eq!(pair.parker.rescued(), 0);
+    }
+
+    #[test]
+    fn a_receiver_that_is_not_parked_gets_no_event() {
+        let mut pair = Pair::new("park");
+        assert_eq!(pair.waker.park.parked(), None);
+        // Not parked: no event is written, so the listener has nothing pending.
+        pair.waker.wake(3).expect("wake");
+        assert_eq!(pair.parker.listener.try_wait(|_| {}).expect("try_wait"), 0);
     }
 }
