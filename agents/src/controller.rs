@@ -281,9 +281,13 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
         let taken = match &self.tau_max {
             None => None,
             Some(limit) => {
-                for i in 0..N {
-                    tau[i] = demand[i].clamp(-limit[i], limit[i]);
-                }
+                tau = saturate_coupled(
+                    &m_hat,
+                    self.nominal.mass_inv(),
+                    &self.lambda_hat,
+                    &demand,
+                    limit,
+                );
                 let delta = tau - demand;
                 Some(j * (self.nominal.mass_inv() * delta.component_mul(&self.lambda_hat)))
             }
@@ -336,6 +340,66 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
 
         Ok(ControlOutput { tau, s, z, bhat })
     }
+}
+
+/// The applied command for a `demand` beyond the limits, with the channels' coupling through M̂
+/// kept (docs/design.md §4.12). Clamping each channel alone keeps, in the channels that are not
+/// saturated, the part of their demand that only balances the inertial coupling of a saturated
+/// channel's demanded acceleration, an acceleration that never happens: a REMUS 100 whose surge
+/// demand was 100× its thrust during a catch-up was commanded a nose-up pitch moment (the CG
+/// offset's m z_g coupling) while its pitch loop asked for nose-down, and it surfaced. Here the
+/// saturated channels apply their limit and every other channel gets exactly its demanded
+/// acceleration: with f = Λ̂τ = M̂a, free channels F and saturated ones S,
+/// a_S = M̂_SS⁻¹(f_S − M̂_SF a_F) and f_F = M̂_FF a_F + M̂_FS a_S. Channels join S one at a
+/// time, the one furthest beyond its limit (|τ_i|/tau_max_i) first, each recomputed with the
+/// ones before it saturated; a demand within the limits comes back unchanged.
+fn saturate_coupled<const N: usize>(
+    m_hat: &SMatrix<f64, N, N>,
+    m_hat_inv: &SMatrix<f64, N, N>,
+    lambda_hat: &SVector<f64, N>,
+    demand: &SVector<f64, N>,
+    limit: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    let clamped =
+        |tau: &SVector<f64, N>| tau.map_with_location(|i, _, x| x.clamp(-limit[i], limit[i]));
+    // The free channel furthest beyond its limit, if any.
+    let worst = |tau: &SVector<f64, N>, saturated: &[bool; N]| {
+        (0..N)
+            .filter(|&i| !saturated[i] && tau[i].abs() > limit[i])
+            .max_by(|&a, &b| (tau[a].abs() / limit[a]).total_cmp(&(tau[b].abs() / limit[b])))
+    };
+    let mut saturated = [false; N];
+    let Some(first) = worst(demand, &saturated) else {
+        return *demand;
+    };
+    let accel = m_hat_inv * demand.component_mul(lambda_hat);
+    let m = OMatrix::<f64, Const<N>, Const<N>>::from(*m_hat);
+    let mut tau = *demand;
+    let mut next = Some(first);
+    while let Some(i) = next {
+        saturated[i] = true;
+        tau[i] = tau[i].clamp(-limit[i], limit[i]);
+        let s_idx: Vec<usize> = (0..N).filter(|&k| saturated[k]).collect();
+        let f_idx: Vec<usize> = (0..N).filter(|&k| !saturated[k]).collect();
+        if f_idx.is_empty() {
+            break;
+        }
+        let a_f = DVector::from_iterator(f_idx.len(), f_idx.iter().map(|&k| accel[k]));
+        let f_s =
+            DVector::from_iterator(s_idx.len(), s_idx.iter().map(|&k| tau[k] * lambda_hat[k]));
+        let m_ss = m.select_rows(&s_idx).select_columns(&s_idx);
+        let m_sf = m.select_rows(&s_idx).select_columns(&f_idx);
+        let Some(a_s) = m_ss.lu().solve(&(f_s - &m_sf * &a_f)) else {
+            return clamped(demand);
+        };
+        let f_f = m.select_rows(&f_idx).select_columns(&f_idx) * &a_f
+            + m.select_rows(&f_idx).select_columns(&s_idx) * &a_s;
+        for (row, &k) in f_idx.iter().enumerate() {
+            tau[k] = f_f[row] / lambda_hat[k];
+        }
+        next = worst(&tau, &saturated);
+    }
+    tau
 }
 
 #[cfg(test)]
@@ -471,6 +535,40 @@ mod tests {
             );
         }
         assert!(out.z.norm() < 0.05, "‖z‖ = {}", out.z.norm());
+    }
+
+    #[test]
+    fn a_saturated_channel_leaves_every_other_channel_its_demanded_acceleration() {
+        use shoal_plant::Remus100;
+        let remus = Remus100::new(1.0);
+        let (m, m_inv) = (*remus.mass(), *remus.mass_inv());
+        let limit = SVector::<f64, 6>::from([41.2, 5.6, 7.8, 0.3, 6.25, 4.47]);
+        let lambda = SVector::<f64, 6>::from([0.9, 1.0, 1.0, 1.0, 0.8, 1.0]);
+        // A catch-up: 100 m/s² of surge and 10 m/s² of heave asked for, far beyond the
+        // thrusters, and a gentle nose-down pitch.
+        let asked = SVector::<f64, 6>::from([100.0, 0.0, -10.0, 0.0, -0.5, 0.2]);
+        let demand = (m * asked).component_div(&lambda);
+        let accel = |tau: &SVector<f64, 6>| m_inv * tau.component_mul(&lambda);
+        let tau = saturate_coupled(&m, &m_inv, &lambda, &demand, &limit);
+        assert_eq!((tau[0], tau[2]), (41.2, -7.8), "{tau}");
+        for i in [1, 3, 4, 5] {
+            assert!(tau[i].abs() <= limit[i], "channel {i}: {tau}");
+            let (got, asked) = (accel(&tau)[i], accel(&demand)[i]);
+            assert!(
+                (got - asked).abs() < 1e-9 * asked.abs().max(1.0),
+                "{i}: {got} vs {asked}"
+            );
+        }
+        // Clamping channel by channel keeps the coupling to the surge that never happens: the
+        // pitch moment of a channel-wise clamp has the other sign.
+        let each = demand.zip_map(&limit, |d, l| d.clamp(-l, l));
+        assert!(
+            tau[4] < 0.0 && each[4] > 0.0,
+            "coupled {tau}, clamped {each}"
+        );
+        // Within the limits nothing changes.
+        let small = SVector::<f64, 6>::from([10.0, 1.0, -2.0, 0.1, 1.0, -1.0]);
+        assert_eq!(saturate_coupled(&m, &m_inv, &lambda, &small, &limit), small);
     }
 
     #[test]

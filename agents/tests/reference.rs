@@ -143,6 +143,7 @@ fn cases() -> Vec<Case> {
                 "gate_open",
                 "gate_closed",
                 "saturated",
+                "coupled",
                 "unsaturated",
                 "proj",
                 "triggers",
@@ -157,6 +158,7 @@ fn cases() -> Vec<Case> {
                 "gate_open",
                 "gate_closed",
                 "saturated",
+                "coupled",
                 "unsaturated",
                 "triggers",
             ],
@@ -204,6 +206,7 @@ fn cases() -> Vec<Case> {
             require: &[
                 "gate_closed",
                 "saturated",
+                "coupled",
                 "unsaturated",
                 "triggers",
                 "clip",
@@ -225,6 +228,7 @@ fn cases() -> Vec<Case> {
             require: &[
                 "gate_closed",
                 "saturated",
+                "coupled",
                 "unsaturated",
                 "triggers",
                 "clip",

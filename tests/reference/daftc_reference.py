@@ -472,13 +472,46 @@ class Controller:
         self.w_hat = np.zeros((self.n, g["rbf_neurons"] + 1))
         self.lam = np.ones(self.n)
         self.zeta = np.zeros(self.n)
-        self.cov = dict(gate_open=0, gate_closed=0, saturated=0, unsaturated=0, proj=0)
+        self.cov = dict(gate_open=0, gate_closed=0, saturated=0, unsaturated=0, proj=0, coupled=0)
 
     def clamp_tau(self, x, i):
         """§5.9 step 4: clamp to ±τ_max[i]; a channel past the list's end is unclamped."""
         if self.tau_max is None or i >= len(self.tau_max):
             return x
         return min(max(x, -self.tau_max[i]), self.tau_max[i])
+
+    def saturate(self, tau_c):
+        """§5.9 step 4, coupled saturation (§4.12): the channel furthest beyond its limit
+        (|τ_i|/τ_max,i) is clamped, every channel not clamped gets back exactly its demanded
+        acceleration a = M̂⁻¹Λ̂τ_c with the clamped ones applying their limit, and the next
+        channel beyond its limit is clamped, until none is."""
+        n, m, lam = self.n, self.model.m_hat, self.lam
+        lim = [self.tau_max[i] if i < len(self.tau_max) else math.inf for i in range(n)]
+        clamped = [False] * n
+
+        def furthest(tau):
+            beyond = [i for i in range(n) if not clamped[i] and abs(tau[i]) > lim[i]]
+            return max(beyond, key=lambda i: abs(tau[i]) / lim[i]) if beyond else None
+
+        nxt = furthest(tau_c)
+        tau = tau_c.copy()
+        if nxt is None:
+            return tau
+        accel = self.model.m_hat_inv @ (tau_c * lam)
+        while nxt is not None:
+            clamped[nxt] = True
+            tau[nxt] = self.clamp_tau(tau[nxt], nxt)
+            s_ix = [i for i in range(n) if clamped[i]]
+            f_ix = [i for i in range(n) if not clamped[i]]
+            if not f_ix:
+                break
+            # Rows S of M̂a = Λ̂τ give the clamped channels' accelerations; rows F the free forces.
+            a_s = np.linalg.solve(m[np.ix_(s_ix, s_ix)], tau[s_ix] * lam[s_ix] - m[np.ix_(s_ix, f_ix)] @ accel[f_ix])
+            f_f = m[np.ix_(f_ix, f_ix)] @ accel[f_ix] + m[np.ix_(f_ix, s_ix)] @ a_s
+            tau[f_ix] = f_f / lam[f_ix]
+            self.cov["coupled"] += 1
+            nxt = furthest(tau)
+        return tau
 
     def step(self, eta, nu, j, j_inv, err):
         g, dt, n, model = self.g, self.dt, self.n, self.model
@@ -497,7 +530,7 @@ class Controller:
         tau = tau_c.copy()
         taken = None
         if self.tau_max is not None:
-            tau = np.array([self.clamp_tau(tau_c[i], i) for i in range(n)])
+            tau = self.saturate(tau_c)
             taken = j @ (model.m_hat_inv @ ((tau - tau_c) * self.lam))  # Ĝ Λ̂ Δτ, λ̂ before update
             self.cov["saturated" if np.any(tau != tau_c) else "unsaturated"] += 1
         # 5. Compensation estimate b̂ = G⁻¹ŴΦ, before the update

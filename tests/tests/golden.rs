@@ -39,10 +39,10 @@ const GOLDEN: [(&str, &str, &str, &str, &str); 6] = [
     ),
     (
         "scenarios/paper-thrust-limited.toml",
-        "169f64eff293b94917469d1734a8af1664f975e7a0eea8bf41a233ad7c6a593a",
-        "0e5b741d7dae9d93009bef388568a4caf6c5022c8e4692ef481bfe10b21f118e",
-        "bbf932ab6eb07153aa564a7164bc72247e3c5f938ea77c8ec846dd21310960c0",
-        "9d680787e7b05d89e68ae809f31cc7a0114d5b865f24861004a891219c73c971",
+        "34d4862600cba4f075d75a9174224140b84bf552ffa62d0a98118d7a9ff3b070",
+        "d205e2417a3604933647c81046ced47e2873d2173c09dc5d902754fdb587123a",
+        "6c44b875cd1913907fa0af712a9a6ee547c70f801e4d433ad8e73d5e89e46fba",
+        "a2e4eecfc387f5840192e406ca93ec4a6fdcfe48f14fc3e19fa116874e2b73e4",
     ),
     (
         "scenarios/swarm8-consensus-circle.toml",
