@@ -370,6 +370,14 @@ fn main() -> ExitCode {
                     Err(e) => return invalid(e),
                 }
             }
+            if engine == EngineKind::Processes {
+                // The leader's agent and one per vehicle: refused before anything is created.
+                let agents = sc.vehicles.len() as u64 + 1;
+                let limits = shoal_processes::capacity::machine_limits();
+                if let Err(e) = shoal_processes::capacity::check(agents, limits) {
+                    return invalid(e);
+                }
+            }
             notes.extend(checks::before_run(&sc));
             let req = RunRequest {
                 scenario: sc,

@@ -9,6 +9,7 @@
 //! crate; the trace is bit-identical to the inline engine's.
 
 pub mod affinity;
+pub mod capacity;
 mod children;
 pub mod control;
 pub mod ipc;

@@ -184,3 +184,54 @@ fn bad_command_line_and_folders_exit_2() {
         "{err}"
     );
 }
+
+/// `shoal run` with the hard limit on open files set to `files` first (sh's `ulimit -n` sets
+/// the soft and the hard limit).
+fn shoal_with_file_limit(files: u32, args: &[&str]) -> std::process::Output {
+    let mut child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -n {files} && exec \"$0\" \"$@\""))
+        .arg(shoal_tests::shoal_bin())
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("sh");
+    shoal_tests::wait_or_kill(&mut child, Duration::from_secs(120), "shoal under ulimit");
+    child.wait_with_output().expect("output")
+}
+
+#[test]
+fn a_swarm_too_large_for_the_open_file_limit_is_refused_before_it_starts() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("run");
+    let dir_s = dir.to_str().expect("path");
+    // The paper scenario's 6 agents need 80 + 22 · 6 = 212 descriptors in the channel process.
+    let out = shoal_with_file_limit(150, &["run", "--duration", "1", "--out", dir_s]);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.lines().count(), 1, "one line: {stderr}");
+    assert!(
+        stderr.starts_with("error: a process-engine run of 6 agents needs about 212 open files")
+            && stderr.contains("allows 150 per process (`ulimit -Hn`); at most 3 agents fit"),
+        "{stderr}"
+    );
+    assert!(!dir.exists(), "nothing is created for a refused run");
+    // The inline engine has no such limit: the same run goes ahead.
+    let out = shoal_with_file_limit(
+        150,
+        &[
+            "run",
+            "--engine",
+            "inline",
+            "--duration",
+            "1",
+            "--quiet",
+            "--no-report",
+            "--out",
+            dir_s,
+        ],
+    );
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+}

@@ -41,6 +41,9 @@ pub enum ProcessError {
     /// The sink failed (a full disk).
     #[error("writing the recording: {0}")]
     Io(std::io::Error),
+    /// The run is larger than this machine can hold; nothing was started.
+    #[error(transparent)]
+    TooLarge(#[from] crate::capacity::TooLarge),
 }
 
 /// Accepts faults injected into a running simulation (`shoal inject`): the orchestrator's
@@ -383,6 +386,8 @@ pub fn run(
     mut progress: impl FnMut(u64),
 ) -> Result<ProcessOutcome, ProcessError> {
     let setup_started = Instant::now();
+    let agents = layout_of(plan).agents.len() as u64;
+    crate::capacity::check(agents, crate::capacity::machine_limits())?;
     // Register before creating any file, so a concurrent start-up's clean-up leaves ours alone.
     let entry = RunEntry {
         run_id: opts.run_id.clone(),
@@ -458,7 +463,7 @@ fn raise_fd_limit() {
             rlim_max: 0,
         };
         if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) == 0 && lim.rlim_cur < lim.rlim_max {
-            lim.rlim_cur = lim.rlim_max.min(65536);
+            lim.rlim_cur = lim.rlim_max.min(crate::capacity::FILES_RAISED_TO);
             libc::setrlimit(libc::RLIMIT_NOFILE, &lim);
         }
     }
