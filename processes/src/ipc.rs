@@ -335,7 +335,8 @@ impl RunServices {
         let mut blackboards = Vec::new();
         let graph = layout.graph.len();
         // The plant is woken by agents (commands) and the orchestrator (grants); the channel by
-        // graph agents (samples); each agent by the plant (states) and the channel (deliveries).
+        // graph agents (samples) and the orchestrator (its first grant); each agent by the plant
+        // (states) and the channel (deliveries).
         // Every park word has one more reader: the supervisor's watch.
         events.push(create_event(
             node,
@@ -917,6 +918,54 @@ mod tests {
         // Its event was consumed: the next wait is not ended by it, and is no lost one either.
         pair.wait_for_data_after_two_nets(true);
         assert_eq!(pair.parker.rescued(), 0);
+    }
+
+    #[test]
+    fn every_payload_has_its_stable_cross_language_type_name() {
+        use iceoryx2::prelude::ZeroCopySend;
+        use shoal_protocol::{AgentTelemetry, LeaderEstimate, StateSample, VehicleState};
+        // SAFETY: type_name only returns the name the derive was given.
+        let names = unsafe {
+            [
+                Grant::type_name(),
+                TickHeader::type_name(),
+                SampleMsg::type_name(),
+                Ready::type_name(),
+                LiveFaultMsg::type_name(),
+                InjectRequest::type_name(),
+                InjectReply::type_name(),
+                ParkWord::type_name(),
+                VehicleState::type_name(),
+                Command::type_name(),
+                Delivery::type_name(),
+                VehicleRecord::type_name(),
+                StateSample::type_name(),
+                LeaderEstimate::type_name(),
+                AgentTelemetry::type_name(),
+                Event::type_name(),
+            ]
+        };
+        assert_eq!(
+            names,
+            [
+                "shoal::Grant",
+                "shoal::TickHeader",
+                "shoal::SampleMsg",
+                "shoal::Ready",
+                "shoal::LiveFaultMsg",
+                "shoal::InjectRequest",
+                "shoal::InjectReply",
+                "shoal::ParkWord",
+                "shoal::VehicleState",
+                "shoal::Command",
+                "shoal::Delivery",
+                "shoal::VehicleRecord",
+                "shoal::StateSample",
+                "shoal::LeaderEstimate",
+                "shoal::AgentTelemetry",
+                "shoal::Event",
+            ]
+        );
     }
 
     #[test]

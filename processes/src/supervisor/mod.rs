@@ -402,6 +402,17 @@ pub fn run(
         started_unix_s: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0.0, |d| d.as_secs_f64()),
+        protocol_version: shoal_protocol::PROTOCOL_VERSION,
+        vehicles: plan
+            .roster
+            .vehicles()
+            .map(|m| registry::RunVehicle {
+                id: m.id,
+                name: m.name.clone(),
+                kind: m.kind,
+                external: false,
+            })
+            .collect(),
     };
     entry.store().map_err(|e| {
         ProcessError::Failed(format!("{}: {e}", registry::registry_dir().display()))
@@ -604,6 +615,8 @@ fn drive(
     let records_sub = ipc::subscriber(&services.records, "records subscriber")?;
     let events_sub = ipc::subscriber(&services.channel_events, "channel events subscriber")?;
     let mut plant_waker = Waker::open(node, names::PLANT)?;
+    // The channel waits for the first grant only (later ones it reads as they come).
+    let mut channel_waker = Waker::open(node, names::CHANNEL)?;
 
     // Before the children and the registry entry: `shoal ps` lists the run as soon as it is
     // stored, and an injection sent then must find a server, not vanish.
@@ -643,6 +656,7 @@ fn drive(
     loop {
         if let Some(through) = policy.next_grant(assembler.next(), granted, loop_started.elapsed())
         {
+            let first = granted == 0;
             granted = through;
             clock_pub
                 .send_copy(Grant {
@@ -651,6 +665,9 @@ fn drive(
                 })
                 .map_err(|e| IpcError::new("grant", e))?;
             plant_waker.wake(through.saturating_sub(1))?;
+            if first {
+                channel_waker.wake(0)?;
+            }
         }
 
         while let Some(request) = inject_server
