@@ -218,11 +218,15 @@ pub(crate) fn inject_main(run_id: &str, fault: &str) -> u8 {
 }
 
 /// `shoal ps`: the running simulations.
-pub(crate) fn ps_main() -> u8 {
+pub(crate) fn ps_main(json: bool) -> u8 {
     let live: Vec<_> = registry::entries()
         .into_iter()
         .filter(registry::RunEntry::alive)
         .collect();
+    if json {
+        out!("{}", ps_json(&live));
+        return 0;
+    }
     if live.is_empty() {
         out!("no simulation is running");
         return 0;
@@ -249,6 +253,35 @@ pub(crate) fn ps_main() -> u8 {
         );
     }
     0
+}
+
+/// `shoal ps --json`: how an outside program finds every running simulation (docs/protocol.md).
+fn ps_json(live: &[registry::RunEntry]) -> serde_json::Value {
+    let runs: Vec<serde_json::Value> = live
+        .iter()
+        .map(|e| {
+            serde_json::json!({
+                "run_id": e.run_id,
+                "pid": e.pid,
+                "scenario": e.scenario,
+                "pace": e.pace,
+                "protocol_version": e.protocol_version,
+                "iceoryx2": {
+                    "prefix": registry::iox_prefix(&e.run_id),
+                    "root": format!("{}/", registry::iox_root(&e.run_id).display()),
+                },
+                "dt_s": e.dt,
+                "ticks": e.ticks,
+                "tick": e.tick,
+                "out_dir": e.out_dir,
+                "vehicles": e.vehicles,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "protocol_version": shoal_protocol::PROTOCOL_VERSION,
+        "runs": runs,
+    })
 }
 
 #[cfg(test)]

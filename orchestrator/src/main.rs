@@ -140,7 +140,12 @@ enum Command {
         force: bool,
     },
     /// List the running simulations (process engine) with their run ids.
-    Ps,
+    Ps {
+        /// One JSON document: every run with its iceoryx2 prefix and root, protocol version and
+        /// vehicles (docs/protocol.md).
+        #[arg(long)]
+        json: bool,
+    },
     /// Inject a fault into a running simulation: `kind=bias target="AUV 4" channel=yaw value=5`
     /// or a file of [[fault]] entries. It starts at the next tick boundary (or at its at_s).
     Inject { run_id: String, fault: String },
@@ -291,7 +296,7 @@ fn main() -> ExitCode {
         }
         Command::Bench { what } => bench_command(what),
         Command::BusyLoop { parent } => ExitCode::from(bench::lockstep::busy_loop_main(parent)),
-        Command::Ps => ExitCode::from(crate::live::ps_main()),
+        Command::Ps { json } => ExitCode::from(crate::live::ps_main(json)),
         Command::Sweep {
             scenario,
             seeds,

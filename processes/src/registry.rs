@@ -30,6 +30,26 @@ pub struct RunEntry {
     pub tick: u64,
     /// Wall-clock start, s since the Unix epoch (entries are listed in this order).
     pub(crate) started_unix_s: f64,
+    /// The process protocol it speaks (`shoal_protocol::PROTOCOL_VERSION`; 0: written by a
+    /// Shoal from before the version existed).
+    #[serde(default)]
+    pub protocol_version: u32,
+    /// Its vehicles (closed-loop and open-loop), in id order.
+    #[serde(default)]
+    pub vehicles: Vec<RunVehicle>,
+}
+
+/// One vehicle of a running simulation, as `shoal ps --json` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunVehicle {
+    /// Its id (its agent's id, and its plant index's key).
+    pub id: u32,
+    /// Its name in the scenario.
+    pub name: String,
+    /// `usv` or `auv`.
+    pub kind: shoal_protocol::VehicleKind,
+    /// Driven by an agent outside the run (not yet possible: always false).
+    pub external: bool,
 }
 
 /// `<tmp>/shoal/runs`.
@@ -48,7 +68,7 @@ pub fn iox_prefix(run_id: &str) -> String {
 
 /// The iceoryx2 root folder of a run (node and service folders, event sockets). On tmpfs:
 /// many nodes starting at once are slow on disk (iceoryx2 FAQ).
-pub(crate) fn iox_root(run_id: &str) -> PathBuf {
+pub fn iox_root(run_id: &str) -> PathBuf {
     PathBuf::from(format!("/dev/shm/shoal_{run_id}_root"))
 }
 

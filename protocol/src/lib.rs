@@ -12,6 +12,11 @@
 //! `ZeroCopySend` under a stable cross-language type name (`shoal::<Type>`); without it, the
 //! physics and control crates build with no transport at all.
 
+/// The version of the process protocol (docs/protocol.md): bumped whenever a payload's layout, a
+/// service's name or shape, or a rule of the tick contract changes. `shoal ps --json` reports
+/// it per run.
+pub const PROTOCOL_VERSION: u32 = 1;
+
 pub mod event;
 pub mod kind;
 pub mod lockstep;

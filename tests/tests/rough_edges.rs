@@ -57,6 +57,58 @@ fn simulated_time(run_id: &str) -> Option<f64> {
     before_slash.split_whitespace().last()?.parse().ok()
 }
 
+/// `shoal ps --json` tells an outside program where the run's iceoryx2 files are and what it
+/// runs (docs/protocol.md): the prefix its files really carry, a root that exists, the protocol
+/// version and the paper scenario's five vehicles.
+fn assert_ps_json_describes_the_paper_run(run_id: &str) {
+    let ps = shoal(&["ps", "--json"], Duration::from_secs(10));
+    assert_eq!(ps.status.code(), Some(0), "{}", describe(&ps));
+    let doc: serde_json::Value =
+        serde_json::from_slice(&ps.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {ps:?}"));
+    assert_eq!(doc["protocol_version"], 1, "{doc}");
+    let runs = doc["runs"].as_array().expect("runs");
+    let run = runs
+        .iter()
+        .find(|r| r["run_id"] == run_id)
+        .unwrap_or_else(|| panic!("{run_id} not listed: {doc}"));
+    assert_eq!(run["protocol_version"], 1, "{run}");
+    let prefix = run["iceoryx2"]["prefix"].as_str().expect("prefix");
+    assert_eq!(prefix, format!("shoal_{run_id}_"));
+    let in_shm = std::fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+        .count();
+    assert!(in_shm > 0, "no /dev/shm file starts with {prefix}");
+    let root = run["iceoryx2"]["root"].as_str().expect("root");
+    assert!(root.ends_with('/') && Path::new(root).is_dir(), "{root}");
+    assert_eq!(run["dt_s"], 0.01, "{run}");
+    assert_eq!(run["ticks"], 80_000, "{run}");
+    let vehicles: Vec<(u64, &str, &str, bool)> = run["vehicles"]
+        .as_array()
+        .expect("vehicles")
+        .iter()
+        .map(|v| {
+            (
+                v["id"].as_u64().expect("id"),
+                v["name"].as_str().expect("name"),
+                v["kind"].as_str().expect("kind"),
+                v["external"].as_bool().expect("external"),
+            )
+        })
+        .collect();
+    assert_eq!(
+        vehicles,
+        [
+            (1, "USV 1", "usv", false),
+            (2, "USV 2", "usv", false),
+            (3, "AUV 3", "auv", false),
+            (4, "AUV 4", "auv", false),
+            (5, "AUV 5", "auv", false),
+        ]
+    );
+}
+
 #[test]
 fn ctrl_c_mid_run_leaves_a_folder_every_reader_accepts() {
     let tmp = tempfile::tempdir().expect("temp dir");
@@ -77,6 +129,7 @@ fn ctrl_c_mid_run_leaves_a_folder_every_reader_accepts() {
             .is_some_and(|t| t >= 3.0)),
         "the run never reached t = 3 s"
     );
+    assert_ps_json_describes_the_paper_run(&id);
     run.signal(2);
     // Shut-down is bounded by the supervision deadlines (children stopped within 2 s) plus
     // closing the files.
