@@ -129,7 +129,7 @@ pub(crate) struct RunLayout {
 
 impl RunLayout {
     fn nodes(&self) -> usize {
-        self.agents.len() + 4
+        self.agents.len() + 4 + TAPS
     }
 
     /// Buffer of the recorder streams: two grant windows and some slack.
@@ -232,11 +232,13 @@ impl RunServices {
             .map_err(err(names::CLOCK))?;
         // States and deliveries overwrite rather than drop: in lockstep at most one is
         // outstanding, and an agent that joins late (agent_restart) must always get the newest.
+        // For the same reason a tap on `states` (docs/protocol.md) never holds the plant back:
+        // a reader that stops only misses states.
         let states = ps(names::STATES)?
             .publish_subscribe::<[VehicleState]>()
             .user_header::<TickHeader>()
             .max_publishers(1)
-            .max_subscribers(n_agents.max(1))
+            .max_subscribers(n_agents.max(1) + TAPS)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(2)
             .enable_safe_overflow(true)
@@ -553,6 +555,10 @@ pub(crate) struct Parker {
     /// safety net rescued (0 when the fence pairing works).
     rescued: u64,
 }
+
+/// Subscribers from outside the run that `states` admits (docs/protocol.md, "Taps"); each also
+/// takes a node slot of every service it opens.
+pub const TAPS: usize = 4;
 
 /// Block at most this long per wait before re-checking (never needed when no wake-up is lost).
 const SAFETY_NET: Duration = Duration::from_millis(100);

@@ -1,0 +1,184 @@
+//! The Python tap (`clients/python/shoal_tap.py`, iceoryx2's Python bindings) on a running
+//! swarm: it finds the run through `shoal ps --json`, reads `states` with its `ctypes` mirrors of
+//! docs/protocol.md's layouts and prints what the plant published (checked against the run's own
+//! `trajectory.csv`, so a wrong offset fails); and a tap that attaches and never reads leaves the
+//! run's trace exactly as without it. `.ci/run` installs the bindings (`iceoryx2==0.10.0`).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use shoal_tests::{Background, eventually, metrics, repo_path, shoal, shoal_bin, wait_or_kill};
+
+/// The run's entry in `shoal ps --json`, once its recorder has passed tick 0 (its services exist).
+fn wait_until_running(run_id: &str) {
+    let running = || {
+        let ps = shoal(&["ps", "--json"], Duration::from_secs(10));
+        let doc: serde_json::Value = serde_json::from_slice(&ps.stdout).unwrap_or_default();
+        doc["runs"].as_array().is_some_and(|runs| {
+            runs.iter()
+                .any(|r| r["run_id"] == run_id && r["tick"].as_u64().is_some_and(|t| t > 0))
+        })
+    };
+    assert!(
+        eventually(Duration::from_secs(60), running),
+        "{run_id} never showed progress in shoal ps --json"
+    );
+}
+
+fn python(args: &[&str]) -> Command {
+    let mut c = Command::new("python3");
+    c.args(args)
+        .env("SHOAL", shoal_bin())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    c
+}
+
+/// x and y of every vehicle at every tick of a run's trajectory.csv.
+fn trajectory_xy(dir: &Path) -> BTreeMap<(u64, u32), (f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).expect("trajectory.csv");
+    let mut out = BTreeMap::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let t: f64 = f[0].parse().expect("t");
+        let id: u32 = f[1].parse().expect("id");
+        let xy = (f[2].parse().expect("x"), f[3].parse().expect("y"));
+        out.insert(((t / 0.01).round() as u64, id), xy);
+    }
+    out
+}
+
+#[test]
+fn the_python_tap_prints_the_states_the_plant_published() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("run");
+    let run = Background::start(&[
+        "run",
+        // 5 ms per tick: the tap reads every one, whatever the machine's speed.
+        "--pace",
+        "2x",
+        "--duration",
+        "10",
+        "--quiet",
+        "--no-report",
+        "--out",
+        dir.to_str().expect("utf-8"),
+    ]);
+    wait_until_running(&run.run_id);
+    let tap = repo_path("clients/python/shoal_tap.py");
+    let mut child = python(&[tap.to_str().expect("utf-8"), &run.run_id, "--ticks", "100"])
+        .spawn()
+        .expect("python3");
+    wait_or_kill(&mut child, Duration::from_secs(60), "the tap");
+    let out = child.wait_with_output().expect("tap output");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (code, stderr, _) = run.wait(Duration::from_secs(120));
+    assert_eq!(code, Some(0), "{stderr}");
+
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 100, "{stdout}");
+    let recorded = trajectory_xy(&dir);
+    let mut last_tick = None;
+    let mut compared = 0;
+    for line in lines {
+        // tick 1200 t 12.00 s | 1 USV x 11.93 y -0.04 z 0.00 psi 0.021 | 2 USV ...
+        let mut parts = line.split(" | ");
+        let head: Vec<&str> = parts.next().expect("head").split_whitespace().collect();
+        let tick: u64 = head[1].parse().expect("tick");
+        assert!(
+            last_tick.is_none_or(|t| tick > t),
+            "ticks go forward: {line}"
+        );
+        last_tick = Some(tick);
+        let vehicles: Vec<Vec<&str>> = parts.map(|p| p.split_whitespace().collect()).collect();
+        let ids: Vec<&str> = vehicles.iter().map(|v| v[0]).collect();
+        assert_eq!(ids, ["1", "2", "3", "4", "5"], "{line}");
+        let kinds: Vec<&str> = vehicles.iter().map(|v| v[1]).collect();
+        assert_eq!(kinds, ["USV", "USV", "AUV", "AUV", "AUV"], "{line}");
+        for v in &vehicles {
+            let id: u32 = v[0].parse().expect("id");
+            // trajectory.csv keeps every 10th tick.
+            let Some(&(x, y)) = recorded.get(&(tick, id)) else {
+                continue;
+            };
+            compared += 1;
+            let tap: (f64, f64) = (v[3].parse().expect("x"), v[5].parse().expect("y"));
+            // The tap prints two decimals.
+            assert!(
+                (tap.0 - x).abs() <= 0.0051 && (tap.1 - y).abs() <= 0.0051,
+                "tick {tick} vehicle {id}: the tap read {tap:?}, trajectory.csv has ({x}, {y})"
+            );
+        }
+    }
+    // 100 ticks hold 10 recorded ones; a tap on a busy machine may miss some, but not all.
+    assert!(
+        compared >= 5,
+        "only {compared} states compared with trajectory.csv"
+    );
+}
+
+#[test]
+fn a_tap_that_never_reads_leaves_the_trace_as_it_was() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let (tapped, alone) = (tmp.path().join("tapped"), tmp.path().join("alone"));
+    let run_args = |dir: &Path| {
+        vec![
+            "run".to_string(),
+            "--duration".into(),
+            "20".into(),
+            "--quiet".into(),
+            "--no-report".into(),
+            "--out".into(),
+            dir.to_str().expect("utf-8").into(),
+        ]
+    };
+    // Paced so that the tap attaches with most of the run still ahead: 2 000 state messages
+    // published to a reader that never reads one.
+    let mut args = run_args(&tapped);
+    args.extend(["--pace".into(), "2x".into()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let run = Background::start(&args);
+    wait_until_running(&run.run_id);
+    let clients = repo_path("clients/python");
+    let script = format!(
+        "import sys, time\nsys.path.insert(0, {clients:?})\nimport shoal_tap\n\
+         run = shoal_tap.find_run(sys.argv[1], sys.argv[2])\n\
+         held = shoal_tap.open_states(run)\nprint('attached', flush=True)\ntime.sleep(600)\n",
+        clients = clients.to_str().expect("utf-8")
+    );
+    let mut tap = python(&[
+        "-c",
+        &script,
+        shoal_bin().to_str().expect("utf-8"),
+        &run.run_id,
+    ])
+    .spawn()
+    .expect("python3");
+    let (code, stderr, _) = run.wait(Duration::from_secs(120));
+    let _ = tap.kill();
+    let tap_out = tap.wait_with_output().expect("tap");
+    assert_eq!(
+        String::from_utf8_lossy(&tap_out.stdout).trim(),
+        "attached",
+        "the tap must have been attached: {}",
+        String::from_utf8_lossy(&tap_out.stderr)
+    );
+    assert_eq!(code, Some(0), "{stderr}");
+
+    let args = run_args(&alone);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = shoal(&args, Duration::from_secs(120));
+    assert_eq!(out.status.code(), Some(0), "{out:?}");
+    let (a, b) = (metrics(&tapped), metrics(&alone));
+    assert_eq!(a["trace_digest"], b["trace_digest"]);
+    assert_eq!(a["channel_digest"], b["channel_digest"]);
+}
