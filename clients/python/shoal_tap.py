@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Watch a running Shoal simulation from Python: every vehicle's state, tick by tick.
 
-    python3 clients/python/shoal_tap.py [RUN_ID] [--ticks N] [--every K] [--shoal PATH]
+    python3 clients/python/shoal_tap.py [RUN_ID] [--records] [--precise] [--ticks N] [--every K]
+                                        [--shoal PATH]
 
 It finds the run with `shoal ps --json` (the only running one when RUN_ID is left out), checks
 the protocol version, opens the run's `states` service through the iceoryx2 Python bindings
@@ -10,10 +11,16 @@ the protocol version, opens the run's `states` service through the iceoryx2 Pyth
 
     tick 1200 t 12.00 s | 1 USV x 11.93 y -0.04 z 0.00 psi 0.021 | 2 USV ...
 
-A tap only reads: the `states` service keeps the newest two messages for it and overwrites
-older ones, so a tap that stops reading (or is slow) misses states and never holds the run back.
-It polls every millisecond; it ends when the run ends (exit 0), after `--ticks` messages, or on
-Ctrl-C. One-line errors, exit 2: no such run, a protocol version it does not speak, no bindings.
+With `--records` it reads the plant's `records` instead (`VehicleRecord`: the state with the
+applied command and the agent's telemetry, two grant windows of buffer), and at the end says on
+stderr how many ticks it missed. `--precise` prints x and y with every digit (Python's repr: the
+shortest text that reads back as the same double).
+
+A tap only reads: `states` keeps the newest two messages for it and overwrites older ones,
+`records` drops a new one for a tap whose buffer is full, so a tap that stops reading (or is
+slow) misses ticks and never holds the run back. It polls every millisecond; it ends when the
+run ends (exit 0), after `--ticks` messages, or on Ctrl-C. One-line errors, exit 2: no such run,
+a protocol version it does not speak, no bindings.
 """
 
 import argparse
@@ -59,6 +66,41 @@ class VehicleState(ctypes.Structure):
         return "shoal::VehicleState"
 
 
+class AgentTelemetry(ctypes.Structure):
+    """`shoal::AgentTelemetry` (docs/protocol.md §4): 144 bytes."""
+
+    _fields_ = [
+        ("kind", ctypes.c_uint32),
+        ("triggered", ctypes.c_uint32),
+        ("sample_seq", ctypes.c_uint64),
+        ("sigma", ctypes.c_double),
+        ("xi_sq", ctypes.c_double),
+        ("s_norm", ctypes.c_double),
+        ("w_hat_norm", ctypes.c_double),
+        ("lambda_hat", ctypes.c_double * 6),
+        ("bhat", ctypes.c_double * 6),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "shoal::AgentTelemetry"
+
+
+class VehicleRecord(ctypes.Structure):
+    """`shoal::VehicleRecord` (docs/protocol.md §4): 344 bytes."""
+
+    _fields_ = [
+        ("state", VehicleState),
+        ("tau", ctypes.c_double * 6),
+        ("tau_act", ctypes.c_double * 6),
+        ("telemetry", AgentTelemetry),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "shoal::VehicleRecord"
+
+
 def fail(msg: str) -> "None":
     print(f"error: {msg}", file=sys.stderr)
     sys.exit(2)
@@ -83,8 +125,9 @@ def find_run(shoal: str, run_id: "str | None") -> dict:
     fail(f"no running simulation has run id {run_id} (`shoal ps` lists them)")
 
 
-def open_states(run: dict):
-    """A node of the run's iceoryx2 configuration and a subscriber to its `states`."""
+def open_states(run: dict, service: str = "states"):
+    """A node of the run's iceoryx2 configuration and a subscriber to its `states` (or, with
+    `service="records"`, its `records`)."""
     try:
         import iceoryx2 as iox
     except ImportError:
@@ -99,13 +142,14 @@ def open_states(run: dict):
         .config(cfg)
         .create(iox.ServiceType.Ipc)
     )
-    service = (
-        node.service_builder(iox.ServiceName.new("states"))
-        .publish_subscribe(iox.Slice[VehicleState])
+    element = VehicleState if service == "states" else VehicleRecord
+    port_factory = (
+        node.service_builder(iox.ServiceName.new(service))
+        .publish_subscribe(iox.Slice[element])
         .user_header(TickHeader)
         .open()
     )
-    return iox, node, service, service.subscriber_builder().create()
+    return iox, node, port_factory, port_factory.subscriber_builder().create()
 
 
 def main() -> int:
@@ -113,6 +157,8 @@ def main() -> int:
     ap.add_argument("run_id", nargs="?", help="the run to watch (default: the only one running)")
     ap.add_argument("--ticks", type=int, default=0, help="stop after N state messages (0: never)")
     ap.add_argument("--every", type=int, default=1, help="print every K-th message")
+    ap.add_argument("--records", action="store_true", help="read `records`, not `states`")
+    ap.add_argument("--precise", action="store_true", help="x and y with every digit")
     ap.add_argument("--shoal", default=os.environ.get("SHOAL") or shutil.which("shoal") or "shoal",
                     help="the shoal binary (default: $SHOAL, then shoal on PATH)")
     args = ap.parse_args()
@@ -126,11 +172,12 @@ def main() -> int:
     names = {v["id"]: v for v in run["vehicles"]}
     dt = run["dt_s"]
     try:
-        iox, node, _service, sub = open_states(run)
+        iox, node, _service, sub = open_states(run, "records" if args.records else "states")
     except Exception as e:  # the bindings raise their own error types
         fail(f"cannot open the states of run {run['run_id']}: {e}")
 
     seen = 0
+    first = last = None
     root = run["iceoryx2"]["root"]
     try:
         while args.ticks == 0 or seen < args.ticks:
@@ -142,6 +189,9 @@ def main() -> int:
                 time.sleep(0.001)
                 continue
             tick = sample.user_header().contents.tick
+            if first is None:
+                first = tick
+            last = tick
             states = sample.payload()
             # The sample header counts the elements; the bindings' Slice of a slice published
             # from Rust reports its length in bytes (0.10.0).
@@ -149,16 +199,22 @@ def main() -> int:
             if seen % args.every == 0:
                 parts = []
                 for i in range(count):
-                    s = states[i]
+                    s = states[i].state if args.records else states[i]
                     kind = names.get(s.id, {}).get("kind", "?").upper()
                     z = s.eta[2] if s.dof == 6 else 0.0
-                    parts.append(f"{s.id} {kind} x {s.eta[0]:.2f} y {s.eta[1]:.2f} "
-                                 f"z {z:.2f} psi {s.eta[s.dof - 1]:.3f}")
+                    if args.precise:
+                        parts.append(f"{s.id} {kind} x {s.eta[0]!r} y {s.eta[1]!r}")
+                    else:
+                        parts.append(f"{s.id} {kind} x {s.eta[0]:.2f} y {s.eta[1]:.2f} "
+                                     f"z {z:.2f} psi {s.eta[s.dof - 1]:.3f}")
                 print(f"tick {tick} t {tick * dt:.2f} s | " + " | ".join(parts), flush=True)
             seen += 1
             del sample
     except KeyboardInterrupt:
         return 130
+    if args.records and first is not None:
+        missed = last - first + 1 - seen
+        print(f"tap: {seen} messages, ticks {first}..{last}, {missed} missed", file=sys.stderr)
     return 0
 
 

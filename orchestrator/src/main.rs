@@ -88,6 +88,10 @@ enum Command {
             default_missing_value = crate::record::live::DEFAULT_ADDR
         )]
         live: Option<String>,
+        /// Outside readers (taps, docs/protocol.md) each of states, records, channel-events and
+        /// deliveries admits (process engine), at most 64.
+        #[arg(long, value_name = "N", default_value_t = shoal_processes::ipc::DEFAULT_TAPS)]
+        taps: usize,
         /// With --live: start the run only once a viewer subscribed to a topic.
         #[arg(long, requires = "live")]
         wait_viewer: bool,
@@ -338,12 +342,19 @@ fn main() -> ExitCode {
             quiet,
             no_report,
             live,
+            taps,
             wait_viewer,
         } => {
             let pace = match Pace::parse(&pace) {
                 Ok(p) => p,
                 Err(e) => return invalid(e),
             };
+            if taps > shoal_processes::ipc::MAX_TAPS {
+                return invalid(format!(
+                    "--taps {taps}: at most {} outside readers",
+                    shoal_processes::ipc::MAX_TAPS
+                ));
+            }
             let live = match live.as_deref().map(str::parse::<std::net::SocketAddr>) {
                 None => None,
                 Some(Ok(a)) => Some(a),
@@ -395,6 +406,7 @@ fn main() -> ExitCode {
                 report: !no_report,
                 live,
                 wait_viewer,
+                taps,
             };
             run_command(req)
         }

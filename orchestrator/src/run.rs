@@ -55,6 +55,8 @@ pub(crate) struct RunRequest {
     pub live: Option<std::net::SocketAddr>,
     /// `--wait-viewer`: start tick 0 once a viewer subscribed.
     pub wait_viewer: bool,
+    /// `--taps`: outside readers the run's tappable services admit.
+    pub taps: usize,
 }
 
 /// How a run ended, mapped to the exit code by `main`.
@@ -204,6 +206,7 @@ pub(crate) fn execute(
                 out_dir: dir.to_path_buf(),
                 scenario: sc.name.clone(),
                 collect_ticks: false,
+                taps: req.taps,
                 intake: Some(&mut live),
             };
             match shoal_processes::run(&plan, opts, &mut recorder, stop, tick_progress) {

@@ -128,8 +128,8 @@ pub(crate) struct RunLayout {
 }
 
 impl RunLayout {
-    fn nodes(&self) -> usize {
-        self.agents.len() + 4 + TAPS
+    fn nodes(&self, taps: usize) -> usize {
+        self.agents.len() + 4 + taps
     }
 
     /// Buffer of the recorder streams: two grant windows and some slack.
@@ -213,9 +213,14 @@ fn create_blackboard(
 }
 
 impl RunServices {
-    /// Create every service of `layout`'s run on the orchestrator's `node`.
-    pub(crate) fn create(node: &Node<Svc>, layout: &RunLayout) -> Result<Self, IpcError> {
-        let nodes = layout.nodes();
+    /// Create every service of `layout`'s run on the orchestrator's `node`, with room for `taps`
+    /// outside readers.
+    pub(crate) fn create(
+        node: &Node<Svc>,
+        layout: &RunLayout,
+        taps: usize,
+    ) -> Result<Self, IpcError> {
+        let nodes = layout.nodes(taps);
         let n_agents = layout.agents.len();
         let stream = layout.stream_buffer();
         let ps = |name: &str| service_name(name).map(|n| node.service_builder(&n));
@@ -238,7 +243,7 @@ impl RunServices {
             .publish_subscribe::<[VehicleState]>()
             .user_header::<TickHeader>()
             .max_publishers(1)
-            .max_subscribers(n_agents.max(1) + TAPS)
+            .max_subscribers(n_agents.max(1) + taps)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(2)
             .enable_safe_overflow(true)
@@ -276,7 +281,7 @@ impl RunServices {
                     .publish_subscribe::<[Delivery]>()
                     .user_header::<TickHeader>()
                     .max_publishers(1)
-                    .max_subscribers(1)
+                    .max_subscribers(1 + taps)
                     .max_nodes(nodes)
                     .subscriber_max_buffer_size(2)
                     .enable_safe_overflow(true)
@@ -284,11 +289,14 @@ impl RunServices {
                     .map_err(err(&name))?,
             );
         }
+        // A tap on the recorder streams (a full buffer drops the new sample, for that reader
+        // only: the publishers' backpressure is DiscardData) never holds the plant or the channel
+        // back either; it sees from the ticks in the headers which ones it missed.
         let records = ps(names::RECORDS)?
             .publish_subscribe::<[VehicleRecord]>()
             .user_header::<TickHeader>()
             .max_publishers(1)
-            .max_subscribers(1)
+            .max_subscribers(1 + taps)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(stream)
             .enable_safe_overflow(false)
@@ -298,7 +306,7 @@ impl RunServices {
             .publish_subscribe::<[Event]>()
             .user_header::<TickHeader>()
             .max_publishers(1)
-            .max_subscribers(1)
+            .max_subscribers(1 + taps)
             .max_nodes(nodes)
             .subscriber_max_buffer_size(stream)
             .enable_safe_overflow(false)
@@ -556,9 +564,12 @@ pub(crate) struct Parker {
     rescued: u64,
 }
 
-/// Subscribers from outside the run that `states` admits (docs/protocol.md, "Taps"); each also
-/// takes a node slot of every service it opens.
-pub const TAPS: usize = 4;
+/// Subscribers from outside the run that `states`, `records`, `channel-events` and each
+/// `deliveries/<id>` admit unless `shoal run --taps` says otherwise (docs/protocol.md, "Taps");
+/// each also takes a node slot of every service it opens.
+pub const DEFAULT_TAPS: usize = 4;
+/// The most `--taps` may ask for.
+pub const MAX_TAPS: usize = 64;
 
 /// Block at most this long per wait before re-checking (never needed when no wake-up is lost).
 const SAFETY_NET: Duration = Duration::from_millis(100);

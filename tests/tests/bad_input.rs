@@ -121,6 +121,10 @@ fn bad_command_line_and_folders_exit_2() {
     let out = shoal(&["run", "--engine", "warp"], Duration::from_secs(10));
     assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
 
+    let out = shoal(&["run", "--taps", "65"], Duration::from_secs(10));
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--taps 65: at most 64"));
+
     let out = shoal(&["run", "--duration", "-5"], Duration::from_secs(10));
     assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
     assert!(String::from_utf8_lossy(&out.stderr).starts_with("error: "));

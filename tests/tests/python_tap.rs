@@ -182,3 +182,154 @@ fn a_tap_that_never_reads_leaves_the_trace_as_it_was() {
     assert_eq!(a["trace_digest"], b["trace_digest"]);
     assert_eq!(a["channel_digest"], b["channel_digest"]);
 }
+
+/// Three followers in a line, 20 s, every tick recorded.
+fn every_tick_scenario(dir: &Path) -> std::path::PathBuf {
+    let mut s = String::from(
+        "name = \"line-3\"\nseed = 1\ndt_s = 0.01\nduration_s = 20.0\n\n\
+         [metrics]\nwindow_s = [0.0, 20.0]\n\n[output]\nrecord_every = 1\n\n\
+         [control]\nreference = \"leader\"\n\n",
+    );
+    for (id, kind, model, z) in [
+        (1, "usv", "otter", 0.0),
+        (2, "auv", "remus100", 15.0),
+        (3, "usv", "otter", 0.0),
+    ] {
+        s.push_str(&format!(
+            "[[vehicle]]\nid = {id}\nname = \"{} {id}\"\nkind = \"{kind}\"\nmodel = \"{model}\"\n\
+             offset_ned_m = [-20.0, {:?}, {z:?}]\nspread_m = 5.0\n\n",
+            kind.to_uppercase(),
+            20.0 * (id as f64 - 2.0)
+        ));
+    }
+    let path = dir.join("line-3.toml");
+    std::fs::write(&path, s).expect("scenario");
+    path
+}
+
+#[test]
+fn a_records_tap_misses_no_tick_and_reads_exactly_what_was_recorded_beside_a_stopped_one() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let scenario = every_tick_scenario(tmp.path());
+    let dir = tmp.path().join("run");
+    let run = Background::start(&[
+        "run",
+        scenario.to_str().expect("utf-8"),
+        "--pace",
+        "5x",
+        "--quiet",
+        "--no-report",
+        "--out",
+        dir.to_str().expect("utf-8"),
+    ]);
+    wait_until_running(&run.run_id);
+    let clients = repo_path("clients/python");
+    // The stopped tap: attached, then SIGSTOPped until the run is over.
+    let script = format!(
+        "import sys, time\nsys.path.insert(0, {clients:?})\nimport shoal_tap\n\
+         run = shoal_tap.find_run(sys.argv[1], sys.argv[2])\n\
+         held = shoal_tap.open_states(run, 'records')\nprint('attached', flush=True)\n\
+         time.sleep(600)\n",
+        clients = clients.to_str().expect("utf-8")
+    );
+    let mut stopped = python(&[
+        "-c",
+        &script,
+        shoal_bin().to_str().expect("utf-8"),
+        &run.run_id,
+    ])
+    .spawn()
+    .expect("python3");
+    let mut first_line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(stopped.stdout.as_mut().expect("stdout")),
+        &mut first_line,
+    )
+    .expect("the stopped tap's first line");
+    assert_eq!(first_line.trim(), "attached");
+    signal(stopped.id(), "STOP");
+    let tap = repo_path("clients/python/shoal_tap.py");
+    let reader = python(&[
+        tap.to_str().expect("utf-8"),
+        &run.run_id,
+        "--records",
+        "--precise",
+    ])
+    .spawn()
+    .expect("python3");
+    let (code, stderr, _) = run.wait(Duration::from_secs(120));
+    assert_eq!(code, Some(0), "{stderr}");
+    let out = reader.wait_with_output().expect("reader");
+    // SIGCONT then SIGKILL, so that nothing is left.
+    signal(stopped.id(), "CONT");
+    let _ = stopped.kill();
+    let _ = stopped.wait();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(0), "{err}");
+
+    // It attached after tick 0 and read every tick from there to the last (2000: t = 20 s).
+    assert!(err.contains(" 0 missed"), "{err}");
+    assert!(err.contains("..2000, "), "{err}");
+    let recorded = trajectory_xy(&dir);
+    let mut compared = 0;
+    for line in stdout.lines() {
+        let mut parts = line.split(" | ");
+        let tick: u64 = parts
+            .next()
+            .expect("head")
+            .split_whitespace()
+            .nth(1)
+            .expect("tick")
+            .parse()
+            .expect("tick");
+        for v in parts {
+            let f: Vec<&str> = v.split_whitespace().collect();
+            let id: u32 = f[0].parse().expect("id");
+            let read: (f64, f64) = (f[3].parse().expect("x"), f[5].parse().expect("y"));
+            let row = recorded
+                .get(&(tick, id))
+                .unwrap_or_else(|| panic!("tick {tick} vehicle {id} is not in trajectory.csv"));
+            assert_eq!(read, *row, "tick {tick} vehicle {id}");
+            compared += 1;
+        }
+    }
+    assert_eq!(
+        compared,
+        3 * stdout.lines().count(),
+        "three vehicles a tick"
+    );
+    assert!(
+        stdout.lines().count() >= 100,
+        "{} ticks read",
+        stdout.lines().count()
+    );
+
+    // The stopped tap changed nothing: the same run without any tap has the same digests.
+    let alone = tmp.path().join("alone");
+    let out = shoal(
+        &[
+            "run",
+            scenario.to_str().expect("utf-8"),
+            "--quiet",
+            "--no-report",
+            "--out",
+            alone.to_str().expect("utf-8"),
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(out.status.code(), Some(0), "{out:?}");
+    let (a, b) = (metrics(&dir), metrics(&alone));
+    assert_eq!(a["trace_digest"], b["trace_digest"]);
+    assert_eq!(a["channel_digest"], b["channel_digest"]);
+}
+
+/// `kill -SIG pid` to one of the test's own children.
+fn signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill")
+        .arg(format!("-{sig}"))
+        .arg(pid.to_string())
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "kill -{sig} {pid} failed");
+}

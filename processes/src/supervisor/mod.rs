@@ -67,6 +67,8 @@ pub struct ProcessOptions<'a> {
     pub scenario: String,
     /// Keep every record's header (benchmarks: per-tick latency and compute).
     pub collect_ticks: bool,
+    /// Outside readers each tappable service admits (`ipc::DEFAULT_TAPS` unless asked).
+    pub taps: usize,
     /// Where live faults are validated (None: the run refuses them).
     pub intake: Option<&'a mut dyn FaultIntake>,
 }
@@ -432,7 +434,7 @@ pub fn run(
         let cfg = ipc::run_config(&prefix, &root)?;
         let node = ipc::run_node(&cfg, "orchestrator")?;
         let layout = layout_of(plan);
-        let services = RunServices::create(&node, &layout)?;
+        let services = RunServices::create(&node, &layout, opts.taps)?;
         let exe = std::env::current_exe()
             .map_err(|e| ProcessError::Failed(format!("locating the shoal binary: {e}")))?;
         let mut sup = Supervisor {

@@ -245,6 +245,7 @@ fn run_once(
                 out_dir: dir.clone(),
                 scenario: plan.name.clone(),
                 collect_ticks: false,
+                taps: shoal_processes::ipc::DEFAULT_TAPS,
                 intake: None,
             };
             match shoal_processes::run(plan, opts, &mut rec, stop, |_| {}) {

@@ -818,6 +818,7 @@ pub(crate) fn process_once(plan: &RunPlan, tmp: &mut TempRuns, stop: &Stop) -> R
         out_dir: dir.clone(),
         scenario: plan.name.clone(),
         collect_ticks: true,
+        taps: shoal_processes::ipc::DEFAULT_TAPS,
         intake: None,
     };
     let outcome = match shoal_processes::run(plan, opts, &mut rec, stop, |_| {}) {
