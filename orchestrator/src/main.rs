@@ -243,6 +243,19 @@ enum BenchWhat {
         #[arg(long)]
         quick: bool,
     },
+    /// Ticks/s of the paper run (process engine) with two taps on its records, one reading and
+    /// one stopped, against the same run without a tap.
+    Taps {
+        /// One JSON document instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// A short run (< 30 s) for tests: the first 100 s, one repeat.
+        #[arg(long)]
+        quick: bool,
+        /// Runs per row (default 3; 1 with --quick).
+        #[arg(long, value_name = "N")]
+        repeats: Option<usize>,
+    },
     /// Ticks/s of the paper run with a stalled Foxglove viewer attached (`--live`) against the
     /// same run without a live view, on both engines.
     Live {
@@ -595,6 +608,20 @@ fn bench_command(what: BenchWhat) -> ExitCode {
                 progress: !json && std::io::stderr().is_terminal(),
             };
             bench_outcome(bench::live::run_until(&opts, &stop), &stop, |r| {
+                Ok(if json { r.to_json() + "\n" } else { r.table() })
+            })
+        }
+        BenchWhat::Taps {
+            json,
+            quick,
+            repeats,
+        } => {
+            let opts = bench::taps::TapsOpts {
+                quick,
+                repeats,
+                progress: !json && std::io::stderr().is_terminal(),
+            };
+            bench_outcome(bench::taps::run_until(&opts, &stop), &stop, |r| {
                 Ok(if json { r.to_json() + "\n" } else { r.table() })
             })
         }

@@ -17,6 +17,7 @@ pub mod live;
 pub mod registry;
 pub mod roles;
 mod supervisor;
+pub mod tap;
 pub mod wait;
 
 #[cfg(test)]

@@ -329,3 +329,25 @@ fn channel_quick_json_has_core_and_process_rows() {
     let left = leftovers(&doc);
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }
+
+#[test]
+fn taps_quick_json_has_both_rows_with_the_same_trace_and_a_tap_that_read() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let doc = run_json(&["bench", "taps", "--quick", "--json"]);
+    assert_eq!(text(&doc, "bench"), "taps");
+    assert!(!text(&doc["hardware"], "cpu").is_empty(), "{doc}");
+    let rows = doc["results"].as_array().expect("results");
+    let labels: Vec<&str> = rows.iter().map(|r| text(r, "taps")).collect();
+    assert_eq!(labels, ["none", "2 taps"]);
+    for r in rows {
+        assert_eq!(r["same_trace"].as_bool(), Some(true), "{r}");
+        assert!(num(r, "ticks_per_s") > 0.0, "{r}");
+        assert_eq!(num(r, "ticks"), 10_000.0, "{r}");
+    }
+    // The untapped row has no reader; the reading tap of the other got messages, and what it
+    // missed (if the machine starved it) is counted, never more than the run had.
+    assert_eq!(num(&rows[0], "tap_messages"), 0.0);
+    let (read, missed) = (num(&rows[1], "tap_messages"), num(&rows[1], "tap_missed"));
+    assert!(read >= 1.0 && read + missed <= 10_001.0, "{}", rows[1]);
+    assert!(leftovers(&doc).is_empty(), "{:?}", leftovers(&doc));
+}

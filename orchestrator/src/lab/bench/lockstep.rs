@@ -809,7 +809,16 @@ pub(crate) struct ProcessRun {
 /// Run `plan` on the process engine at full pace with a temporary run folder (kept, with the
 /// children's logs, only if the run fails).
 pub(crate) fn process_once(plan: &RunPlan, tmp: &mut TempRuns, stop: &Stop) -> Result<ProcessRun> {
-    let run_id = crate::run::new_run_id();
+    process_once_as(plan, crate::run::new_run_id(), tmp, stop)
+}
+
+/// [`process_once`] under a run id chosen beforehand (so that a tap can look for it).
+pub(crate) fn process_once_as(
+    plan: &RunPlan,
+    run_id: String,
+    tmp: &mut TempRuns,
+    stop: &Stop,
+) -> Result<ProcessRun> {
     let dir = tmp.dir(&format!("processes-{run_id}"))?;
     let mut rec = recorder_for(plan, &dir)?;
     let opts = ProcessOptions {

@@ -13,6 +13,7 @@ pub(crate) mod live;
 pub(crate) mod lockstep;
 pub(crate) mod plots;
 pub(crate) mod swarm;
+pub(crate) mod taps;
 
 use hdrhistogram::Histogram;
 use serde::Serialize;
