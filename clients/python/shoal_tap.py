@@ -116,6 +116,8 @@ def find_run(shoal: str, run_id: "str | None") -> dict:
         fail(f"`{shoal} ps --json` failed: {out.stderr.strip()}")
     runs = json.loads(out.stdout)["runs"]
     if run_id is None:
+        if not runs:
+            fail("no simulation is running (start one with `shoal run`)")
         if len(runs) != 1:
             fail(f"{len(runs)} simulations are running; name one (`shoal ps` lists their run ids)")
         return runs[0]
@@ -174,6 +176,9 @@ def main() -> int:
     try:
         iox, node, _service, sub = open_states(run, "records" if args.records else "states")
     except Exception as e:  # the bindings raise their own error types
+        if "ExceedsMaxSupportedSubscribers" in str(e):
+            fail(f"every tap place of run {run['run_id']} is taken (`shoal run --taps N` "
+                 "sets how many it has)")
         fail(f"cannot open the states of run {run['run_id']}: {e}")
 
     seen = 0
