@@ -373,7 +373,7 @@ fn saturate_coupled<const N: usize>(
         return *demand;
     };
     let accel = m_hat_inv * demand.component_mul(lambda_hat);
-    let m = OMatrix::<f64, Const<N>, Const<N>>::from(*m_hat);
+    let m = m_hat;
     let mut tau = *demand;
     let mut next = Some(first);
     while let Some(i) = next {
