@@ -445,6 +445,25 @@ mod tests {
     }
 
     #[test]
+    fn a_line_runs_from_its_start_along_its_heading_at_its_speed() {
+        let (heading, speed) = (0.3f64, 2.0);
+        let r = LeaderReference::new(LeaderPath::Line {
+            speed_mps: speed,
+            heading_rad: heading,
+            start_ned_m: [1.0, 2.0, 0.0],
+        });
+        let (s, c) = heading.sin_cos();
+        let at = r.state(5.0);
+        assert!((at.eta[0] - (1.0 + 10.0 * c)).abs() < 1e-12, "{:?}", at.eta);
+        assert!((at.eta[1] - (2.0 + 10.0 * s)).abs() < 1e-12, "{:?}", at.eta);
+        assert_eq!(at.eta[5], heading);
+        assert!((at.eta_dot[0] - speed * c).abs() < 1e-12);
+        assert!((at.eta_dot[1] - speed * s).abs() < 1e-12);
+        assert_eq!((at.eta_ddot[0], at.eta_ddot[1]), (0.0, 0.0));
+        finite_diff_check(&r, 0.1, 50.0);
+    }
+
+    #[test]
     fn circle_starts_at_origin_heading_north_and_heading_is_unwrapped() {
         let r = LeaderReference::new(LeaderPath::Circle {
             center_ned_m: [0.0, 50.0],
