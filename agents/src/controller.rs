@@ -373,7 +373,6 @@ fn saturate_coupled<const N: usize>(
         return *demand;
     };
     let accel = m_hat_inv * demand.component_mul(lambda_hat);
-    let m = m_hat;
     let mut tau = *demand;
     let mut next = Some(first);
     while let Some(i) = next {
@@ -387,13 +386,13 @@ fn saturate_coupled<const N: usize>(
         let a_f = DVector::from_iterator(f_idx.len(), f_idx.iter().map(|&k| accel[k]));
         let f_s =
             DVector::from_iterator(s_idx.len(), s_idx.iter().map(|&k| tau[k] * lambda_hat[k]));
-        let m_ss = m.select_rows(&s_idx).select_columns(&s_idx);
-        let m_sf = m.select_rows(&s_idx).select_columns(&f_idx);
+        let m_ss = m_hat.select_rows(&s_idx).select_columns(&s_idx);
+        let m_sf = m_hat.select_rows(&s_idx).select_columns(&f_idx);
         let Some(a_s) = m_ss.lu().solve(&(f_s - &m_sf * &a_f)) else {
             return clamped(demand);
         };
-        let f_f = m.select_rows(&f_idx).select_columns(&f_idx) * &a_f
-            + m.select_rows(&f_idx).select_columns(&s_idx) * &a_s;
+        let f_f = m_hat.select_rows(&f_idx).select_columns(&f_idx) * &a_f
+            + m_hat.select_rows(&f_idx).select_columns(&s_idx) * &a_s;
         for (row, &k) in f_idx.iter().enumerate() {
             tau[k] = f_f[row] / lambda_hat[k];
         }

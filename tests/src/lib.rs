@@ -58,6 +58,17 @@ pub fn wait_or_kill(
     }
 }
 
+/// `kill -SIG PID` (`sig` as `9`, `STOP`, `CONT`), which must succeed: a test signalling its
+/// own child (or one of a run's), where the signal is the whole point.
+pub fn send_signal(pid: u32, sig: &str) {
+    let ok = Command::new("kill")
+        .arg(format!("-{sig}"))
+        .arg(pid.to_string())
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "kill -{sig} {pid} failed");
+}
+
 /// Stop a child that overran its test's deadline: SIGINT first, so that a shoal run reaps its
 /// own children and removes its files, then SIGKILL after 5 s. Reaps it.
 pub fn interrupt_then_kill(child: &mut std::process::Child) {
@@ -271,14 +282,7 @@ impl Background {
     }
 
     pub fn signal(&self, sig: i32) {
-        let pid = self.child.id() as i32;
-        // The test's own child: kill(2) is the whole point.
-        let ok = Command::new("kill")
-            .arg(format!("-{sig}"))
-            .arg(pid.to_string())
-            .status()
-            .is_ok_and(|s| s.success());
-        assert!(ok, "kill -{sig} {pid} failed");
+        send_signal(self.child.id(), &sig.to_string());
     }
 }
 

@@ -6,7 +6,9 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use shoal_tests::{Background, describe, eventually, metrics, run_children, shm_entries, shoal};
+use shoal_tests::{
+    Background, describe, eventually, metrics, run_children, send_signal, shm_entries, shoal,
+};
 
 /// These tests start a dozen processes each; on two cores they take turns.
 static HEAVY: Mutex<()> = Mutex::new(());
@@ -133,15 +135,6 @@ fn child_pid(id: &str, role: &str, agent_id: Option<&str>) -> u32 {
         .0
 }
 
-/// `kill SIG PID`, which must succeed.
-fn send_signal(pid: u32, sig: &str) {
-    let ok = std::process::Command::new("kill")
-        .args([sig, &pid.to_string()])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(ok, "kill {sig} {pid}");
-}
-
 /// What a test does to one child of a running simulation.
 #[derive(Clone, Copy)]
 enum Harm {
@@ -181,8 +174,8 @@ fn harm_child(role: &str, agent_id: Option<&str>, harm: Harm, expect_in_error: &
     std::thread::sleep(Duration::from_millis(700));
     let victim = child_pid(&id, role, agent_id);
     match harm {
-        Harm::Kill => send_signal(victim, "-9"),
-        Harm::Stop => send_signal(victim, "-STOP"),
+        Harm::Kill => send_signal(victim, "9"),
+        Harm::Stop => send_signal(victim, "STOP"),
         Harm::Mute => {}
     }
     let t0 = Instant::now();
@@ -369,10 +362,10 @@ fn a_channel_that_falls_a_window_behind_loses_no_sample() {
     let channel = child_pid(&id, "channel", None);
     let signal = |sig: &str| send_signal(channel, sig);
     std::thread::sleep(Duration::from_millis(300));
-    signal("-STOP");
+    signal("STOP");
     // Shorter than the 1.5 s after which a stopped process is judged hung.
     std::thread::sleep(Duration::from_millis(500));
-    signal("-CONT");
+    signal("CONT");
     let (code, stderr, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{stderr}");
     assert_eq!(digests(&out), inline, "trace and channel digests");

@@ -9,7 +9,9 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use shoal_tests::{Background, eventually, metrics, repo_path, shoal, shoal_bin, wait_or_kill};
+use shoal_tests::{
+    Background, eventually, metrics, repo_path, send_signal, shoal, shoal_bin, wait_or_kill,
+};
 
 /// The run's entry in `shoal ps --json`, once its recorder has passed tick 0 (its services exist).
 fn wait_until_running(run_id: &str) {
@@ -35,6 +37,27 @@ fn python(args: &[&str]) -> Command {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
     c
+}
+
+/// A Python tap on `service` of run `run_id` that attaches, prints `attached` and never reads.
+fn held_tap(run_id: &str, service: &str) -> std::process::Child {
+    let clients = repo_path("clients/python");
+    let script = format!(
+        "import sys, time\nsys.path.insert(0, {clients:?})\nimport shoal_tap\n\
+         run = shoal_tap.find_run(sys.argv[1], sys.argv[2])\n\
+         held = shoal_tap.open_states(run, sys.argv[3])\nprint('attached', flush=True)\n\
+         time.sleep(600)\n",
+        clients = clients.to_str().expect("utf-8")
+    );
+    python(&[
+        "-c",
+        &script,
+        shoal_bin().to_str().expect("utf-8"),
+        run_id,
+        service,
+    ])
+    .spawn()
+    .expect("python3")
 }
 
 /// x and y of every vehicle at every tick of a run's trajectory.csv.
@@ -148,21 +171,7 @@ fn a_tap_that_never_reads_leaves_the_trace_as_it_was() {
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let run = Background::start(&args);
     wait_until_running(&run.run_id);
-    let clients = repo_path("clients/python");
-    let script = format!(
-        "import sys, time\nsys.path.insert(0, {clients:?})\nimport shoal_tap\n\
-         run = shoal_tap.find_run(sys.argv[1], sys.argv[2])\n\
-         held = shoal_tap.open_states(run)\nprint('attached', flush=True)\ntime.sleep(600)\n",
-        clients = clients.to_str().expect("utf-8")
-    );
-    let mut tap = python(&[
-        "-c",
-        &script,
-        shoal_bin().to_str().expect("utf-8"),
-        &run.run_id,
-    ])
-    .spawn()
-    .expect("python3");
+    let mut tap = held_tap(&run.run_id, "states");
     let (code, stderr, _) = run.wait(Duration::from_secs(120));
     let _ = tap.kill();
     let tap_out = tap.wait_with_output().expect("tap");
@@ -223,23 +232,8 @@ fn a_records_tap_misses_no_tick_and_reads_exactly_what_was_recorded_beside_a_sto
         dir.to_str().expect("utf-8"),
     ]);
     wait_until_running(&run.run_id);
-    let clients = repo_path("clients/python");
     // The stopped tap: attached, then SIGSTOPped until the run is over.
-    let script = format!(
-        "import sys, time\nsys.path.insert(0, {clients:?})\nimport shoal_tap\n\
-         run = shoal_tap.find_run(sys.argv[1], sys.argv[2])\n\
-         held = shoal_tap.open_states(run, 'records')\nprint('attached', flush=True)\n\
-         time.sleep(600)\n",
-        clients = clients.to_str().expect("utf-8")
-    );
-    let mut stopped = python(&[
-        "-c",
-        &script,
-        shoal_bin().to_str().expect("utf-8"),
-        &run.run_id,
-    ])
-    .spawn()
-    .expect("python3");
+    let mut stopped = held_tap(&run.run_id, "records");
     let mut first_line = String::new();
     std::io::BufRead::read_line(
         &mut std::io::BufReader::new(stopped.stdout.as_mut().expect("stdout")),
@@ -247,7 +241,7 @@ fn a_records_tap_misses_no_tick_and_reads_exactly_what_was_recorded_beside_a_sto
     )
     .expect("the stopped tap's first line");
     assert_eq!(first_line.trim(), "attached");
-    signal(stopped.id(), "STOP");
+    send_signal(stopped.id(), "STOP");
     let tap = repo_path("clients/python/shoal_tap.py");
     let reader = python(&[
         tap.to_str().expect("utf-8"),
@@ -261,7 +255,7 @@ fn a_records_tap_misses_no_tick_and_reads_exactly_what_was_recorded_beside_a_sto
     assert_eq!(code, Some(0), "{stderr}");
     let out = reader.wait_with_output().expect("reader");
     // SIGCONT then SIGKILL, so that nothing is left.
-    signal(stopped.id(), "CONT");
+    send_signal(stopped.id(), "CONT");
     let _ = stopped.kill();
     let _ = stopped.wait();
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -322,14 +316,4 @@ fn a_records_tap_misses_no_tick_and_reads_exactly_what_was_recorded_beside_a_sto
     let (a, b) = (metrics(&dir), metrics(&alone));
     assert_eq!(a["trace_digest"], b["trace_digest"]);
     assert_eq!(a["channel_digest"], b["channel_digest"]);
-}
-
-/// `kill -SIG pid` to one of the test's own children.
-fn signal(pid: u32, sig: &str) {
-    let ok = Command::new("kill")
-        .arg(format!("-{sig}"))
-        .arg(pid.to_string())
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(ok, "kill -{sig} {pid} failed");
 }

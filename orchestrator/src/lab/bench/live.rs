@@ -29,7 +29,7 @@ use tungstenite::http::HeaderValue;
 use tungstenite::{Message, WebSocket};
 
 use super::lockstep::{TempRuns, leftover_shm};
-use super::{BenchDoc, Check, median, write_footer};
+use super::{BenchDoc, Check, attached_checks, median, write_footer};
 use crate::record::live::LiveServer;
 use crate::record::{Recorder, RecorderThread};
 use crate::scenario::Scenario;
@@ -391,25 +391,17 @@ pub(crate) fn run_until(opts: &LiveOpts, stop: &Stop) -> Result<LiveReport> {
 fn checks(rs: &[LiveResult]) -> Vec<Check> {
     let mut out = Vec::new();
     for r in rs.iter().filter(|r| r.viewer == "stalled") {
-        out.push(Check::at_least(
+        out.extend(attached_checks(
             &format!("{}: ticks/s with a stalled viewer / without", r.engine),
-            r.ratio_to_none,
-            0.9,
-            format!(
-                "{:.0} vs {:.0} ticks/s, median of {}",
-                r.ticks_per_s,
-                r.ticks_per_s / r.ratio_to_none.max(1e-12),
-                r.repeats
-            ),
-        ));
-        out.push(Check::at_least(
             &format!(
                 "{}: trace with a stalled viewer = without (share)",
                 r.engine
             ),
-            if r.same_trace { 1.0 } else { 0.0 },
-            1.0,
-            format!("digest {}", &r.trace_digest[..r.trace_digest.len().min(16)]),
+            r.ratio_to_none,
+            r.ticks_per_s,
+            r.repeats,
+            r.same_trace,
+            &r.trace_digest,
         ));
     }
     out

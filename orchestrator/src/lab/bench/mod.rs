@@ -190,6 +190,37 @@ pub(crate) fn human_bytes(n: usize) -> String {
     }
 }
 
+/// The two checks of a bench that runs the same scenario with and without something attached
+/// (`shoal bench live`, `shoal bench taps`): the attached row keeps at least 0.9 of the speed,
+/// and traces the same run; the names say which rows.
+pub(crate) fn attached_checks(
+    speed_name: &str,
+    trace_name: &str,
+    ratio: f64,
+    ticks_per_s: f64,
+    repeats: usize,
+    same_trace: bool,
+    digest: &str,
+) -> [Check; 2] {
+    [
+        Check::at_least(
+            speed_name,
+            ratio,
+            0.9,
+            format!(
+                "{ticks_per_s:.0} vs {:.0} ticks/s, median of {repeats}",
+                ticks_per_s / ratio.max(1e-12)
+            ),
+        ),
+        Check::at_least(
+            trace_name,
+            if same_trace { 1.0 } else { 0.0 },
+            1.0,
+            format!("digest {}", &digest[..digest.len().min(16)]),
+        ),
+    ]
+}
+
 #[cfg(test)]
 mod percentile_tests {
     use super::*;

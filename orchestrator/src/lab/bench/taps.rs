@@ -22,7 +22,7 @@ use shoal_engine::Stop;
 use shoal_processes::tap::{self, TapMode, TapReport};
 
 use super::lockstep::{TempRuns, leftover_shm, process_once_as};
-use super::{BenchDoc, Check, median, write_footer};
+use super::{BenchDoc, Check, attached_checks, median, write_footer};
 use crate::scenario::Scenario;
 
 /// Options of `shoal bench taps`.
@@ -194,22 +194,14 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
 fn checks(rs: &[TapsResult]) -> Vec<Check> {
     let mut out = Vec::new();
     for r in rs.iter().filter(|r| r.taps != "none") {
-        out.push(Check::at_least(
+        out.extend(attached_checks(
             "ticks/s with 2 taps / without",
-            r.ratio_to_none,
-            0.9,
-            format!(
-                "{:.0} vs {:.0} ticks/s, median of {}",
-                r.ticks_per_s,
-                r.ticks_per_s / r.ratio_to_none.max(1e-12),
-                r.repeats
-            ),
-        ));
-        out.push(Check::at_least(
             "trace with 2 taps = without (share)",
-            if r.same_trace { 1.0 } else { 0.0 },
-            1.0,
-            format!("digest {}", &r.trace_digest[..r.trace_digest.len().min(16)]),
+            r.ratio_to_none,
+            r.ticks_per_s,
+            r.repeats,
+            r.same_trace,
+            &r.trace_digest,
         ));
     }
     out
