@@ -95,6 +95,16 @@ enum Command {
         /// With --live: start the run only once a viewer subscribed to a topic.
         #[arg(long, requires = "live")]
         wait_viewer: bool,
+        /// Drive vehicle NAME from outside (process engine; repeatable): the run starts no agent
+        /// for it and waits for one to join (`shoal agent --join`, or your own, docs/protocol.md).
+        #[arg(long, value_name = "NAME")]
+        external: Vec<String>,
+        /// How long start-up waits for each external vehicle's agent to join, s.
+        #[arg(long, value_name = "S", default_value_t = shoal_processes::DEFAULT_JOIN_TIMEOUT.as_secs_f64())]
+        join_timeout: f64,
+        /// How long an external agent may take over one tick before the run declares it gone, s.
+        #[arg(long, value_name = "S", default_value_t = shoal_processes::DEFAULT_TICK_TIMEOUT.as_secs_f64())]
+        external_timeout: f64,
     },
     /// Validate a scenario and print its resolved summary.
     Check {
@@ -165,13 +175,24 @@ enum Command {
         #[arg(long)]
         run: String,
     },
-    /// Role: the agent process of node ID of a run (started by `shoal run`).
-    #[command(hide = true)]
+    /// Drive an external vehicle of a running simulation with the built-in agent (DAFTC or open
+    /// loop, as its scenario says): `shoal agent --join RUN_ID --vehicle NAME`.
     Agent {
-        #[arg(long)]
-        id: u32,
-        #[arg(long)]
-        run: String,
+        /// The run to join (`shoal ps` lists them).
+        #[arg(long, value_name = "RUN_ID", requires = "vehicle", conflicts_with_all = ["id", "run"])]
+        join: Option<String>,
+        /// The vehicle to drive, by its scenario name (e.g. "USV 2").
+        #[arg(long, value_name = "NAME", requires = "join")]
+        vehicle: Option<String>,
+        /// Role: the node id of an agent the orchestrator starts.
+        #[arg(long, hide = true, requires = "run")]
+        id: Option<u32>,
+        /// Role: the run id of an agent the orchestrator starts.
+        #[arg(long, hide = true, requires = "id")]
+        run: Option<String>,
+        /// Test hook: the protocol version the join claims.
+        #[arg(long, hide = true, default_value_t = shoal_protocol::PROTOCOL_VERSION)]
+        protocol_version: u32,
     },
     /// The paper-vs-Shoal study over many seeds (Table 2 as mean ± sd, every trigger and hold,
     /// a DETM parameter sweep, probes): writes docs/reproduction.md.
@@ -255,6 +276,16 @@ enum BenchWhat {
         /// Runs per row (default 3; 1 with --quick).
         #[arg(long, value_name = "N")]
         repeats: Option<usize>,
+        /// The Python agent of the `USV 2 in Python` row, run as `python3 FILE RUN_ID`.
+        #[arg(
+            long,
+            value_name = "FILE",
+            default_value = "examples/python/pd_follower.py"
+        )]
+        python: PathBuf,
+        /// Leave out the `USV 2 in Python` row.
+        #[arg(long)]
+        no_python: bool,
     },
     /// Ticks/s of the paper run with a stalled Foxglove viewer attached (`--live`) against the
     /// same run without a live view, on both engines.
@@ -340,9 +371,21 @@ fn main() -> ExitCode {
         Command::Channel { run } => {
             ExitCode::from(roles::main("channel", ChildRole::Channel, &run))
         }
-        Command::Agent { id, run } => {
-            ExitCode::from(roles::main("agent", ChildRole::Agent { id }, &run))
-        }
+        Command::Agent {
+            join,
+            vehicle,
+            id,
+            run,
+            protocol_version,
+        } => match (join, vehicle, id, run) {
+            (Some(run_id), Some(vehicle), _, _) => {
+                ExitCode::from(roles::join_main(&run_id, &vehicle, protocol_version))
+            }
+            (_, _, Some(id), Some(run)) => {
+                ExitCode::from(roles::main("agent", ChildRole::Agent { id }, &run))
+            }
+            _ => invalid("agent: give --join RUN_ID --vehicle NAME (shoal ps lists the runs)"),
+        },
         Command::Run {
             scenario,
             engine,
@@ -357,6 +400,9 @@ fn main() -> ExitCode {
             live,
             taps,
             wait_viewer,
+            external,
+            join_timeout,
+            external_timeout,
         } => {
             let pace = match Pace::parse(&pace) {
                 Ok(p) => p,
@@ -407,6 +453,11 @@ fn main() -> ExitCode {
                     return invalid(e);
                 }
             }
+            let external =
+                match external_agents(&sc, &external, engine, join_timeout, external_timeout) {
+                    Ok(x) => x,
+                    Err(e) => return invalid(e),
+                };
             notes.extend(checks::before_run(&sc));
             let req = RunRequest {
                 scenario: sc,
@@ -420,10 +471,61 @@ fn main() -> ExitCode {
                 live,
                 wait_viewer,
                 taps,
+                external,
             };
             run_command(req)
         }
     }
+}
+
+/// The vehicles driven from outside: the scenario's `external = true` ones and every
+/// `--external NAME`, with the two timeouts.
+fn external_agents(
+    sc: &Scenario,
+    names: &[String],
+    engine: EngineKind,
+    join_timeout: f64,
+    external_timeout: f64,
+) -> Result<shoal_processes::ExternalAgents, String> {
+    let mut ids: Vec<u32> = sc
+        .vehicles
+        .iter()
+        .filter(|v| v.external)
+        .map(|v| v.id)
+        .collect();
+    for name in names {
+        let Some(v) = sc.vehicles.iter().find(|v| &v.name == name) else {
+            let all: Vec<&str> = sc.vehicles.iter().map(|v| v.name.as_str()).collect();
+            return Err(format!(
+                "--external {name:?}: no such vehicle in {} (it has {})",
+                sc.name,
+                all.join(", ")
+            ));
+        };
+        if !ids.contains(&v.id) {
+            ids.push(v.id);
+        }
+    }
+    ids.sort_unstable();
+    if !ids.is_empty() && engine == EngineKind::Inline {
+        return Err(
+            "external vehicles need the process engine (an agent joins over iceoryx2); drop \
+             --engine inline"
+                .to_string(),
+        );
+    }
+    let secs = |flag: &str, s: f64| {
+        if s.is_finite() && s > 0.0 {
+            Ok(std::time::Duration::from_secs_f64(s))
+        } else {
+            Err(format!("{flag} {s}: a time in seconds > 0"))
+        }
+    };
+    Ok(shoal_processes::ExternalAgents {
+        ids,
+        join_timeout: secs("--join-timeout", join_timeout)?,
+        tick_timeout: secs("--external-timeout", external_timeout)?,
+    })
 }
 
 fn run_command(req: RunRequest) -> ExitCode {
@@ -440,6 +542,15 @@ fn run_command(req: RunRequest) -> ExitCode {
         }
     };
     out!("run {run_id}");
+    for id in &req.external.ids {
+        if let Some(v) = req.scenario.vehicles.iter().find(|v| v.id == *id) {
+            out!(
+                "attach: {} is driven from outside; start its agent with: shoal agent --join {run_id} --vehicle {:?}",
+                v.name,
+                v.name
+            );
+        }
+    }
     for n in &req.notes {
         out!("note: {n}");
     }
@@ -615,11 +726,14 @@ fn bench_command(what: BenchWhat) -> ExitCode {
             json,
             quick,
             repeats,
+            python,
+            no_python,
         } => {
             let opts = bench::taps::TapsOpts {
                 quick,
                 repeats,
                 progress: !json && std::io::stderr().is_terminal(),
+                python_agent: (!no_python).then_some(python),
             };
             bench_outcome(bench::taps::run_until(&opts, &stop), &stop, |r| {
                 Ok(if json { r.to_json() + "\n" } else { r.table() })

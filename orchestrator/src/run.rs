@@ -57,6 +57,8 @@ pub(crate) struct RunRequest {
     pub wait_viewer: bool,
     /// `--taps`: outside readers the run's tappable services admit.
     pub taps: usize,
+    /// `--external` and the scenario's external vehicles, with their timeouts.
+    pub external: shoal_processes::ExternalAgents,
 }
 
 /// How a run ended, mapped to the exit code by `main`.
@@ -208,6 +210,7 @@ pub(crate) fn execute(
                 collect_ticks: false,
                 taps: req.taps,
                 intake: Some(&mut live),
+                external: req.external.clone(),
             };
             match shoal_processes::run(&plan, opts, &mut recorder, stop, tick_progress) {
                 Ok(o) => {

@@ -5,20 +5,24 @@
 //! Two resources grow with the swarm. Open files: every iceoryx2 port keeps descriptors of the
 //! segments it maps, and the busiest process is the channel, which hears every agent and
 //! delivers to every agent. Shared memory: every service's segments live in /dev/shm (a
-//! container's default is often 64 MiB). Measured on the line-formation swarm of
-//! `tests/tests/process_engine.rs` at 11 and 41 agents (descriptors from /proc/<pid>/fd, memory
-//! as allocated by tmpfs): the channel holds 50 + 21 per agent descriptors (the orchestrator
-//! 85 + 16, the plant 69 + 16, an agent 91 + 3), and a run allocates 1.1 MiB + 150 KiB per agent.
-//! The needs below round those up.
+//! container's default is often 64 MiB). Descriptors were measured on the line-formation swarm
+//! of `tests/tests/process_engine.rs` at 11 and 41 agents (/proc/<pid>/fd): the channel holds
+//! 50 + 21 per agent (the orchestrator 85 + 16, the plant 69 + 16, an agent 91 + 3). Shared
+//! memory, the peak of `df /dev/shm` during a run with the join service and the default 4 taps:
+//! 6 748 KiB at 6 agents (the paper run), 6 868 at 11, 9 436 at 41, 16 720 at 71 and 26 364 at
+//! 101 (`shoal bench lockstep --sizes N --quick`). It grows with the square of the swarm: about
+//! 3·n services (every agent's wake, park and deliveries) each keep a slot for every one of the
+//! n + 4 + taps nodes. The needs below round those up: 7 MiB + 2.2 KiB · n² is 7–15 % above
+//! every measured point.
 
 /// Descriptors of the busiest process (the channel): this many...
 const FILES_BASE: u64 = 80;
 /// ...plus this many per agent process.
 const FILES_PER_AGENT: u64 = 22;
 /// /dev/shm a run allocates: this much...
-const SHM_BASE: u64 = 2 << 20;
-/// ...plus this much per agent process.
-const SHM_PER_AGENT: u64 = 160 << 10;
+const SHM_BASE: u64 = 7 << 20;
+/// ...plus this much times the square of its agent processes (2.2 KiB).
+const SHM_PER_AGENT_SQUARED: u64 = 2253;
 /// The soft limit the orchestrator raises itself (and so its children) to, at most.
 pub(crate) const FILES_RAISED_TO: u64 = 65_536;
 
@@ -80,13 +84,15 @@ pub fn check(agents: u64, limits: Limits) -> Result<(), TooLarge> {
             fits: limits.open_files.saturating_sub(FILES_BASE) / FILES_PER_AGENT,
         });
     }
-    let shm = SHM_BASE + SHM_PER_AGENT * agents;
+    let shm = SHM_PER_AGENT_SQUARED
+        .saturating_mul(agents.saturating_mul(agents))
+        .saturating_add(SHM_BASE);
     if shm > limits.shm_free {
         return Err(TooLarge::SharedMemory {
             agents,
             need_mib: shm.div_ceil(1 << 20),
             free_mib: limits.shm_free >> 20,
-            fits: limits.shm_free.saturating_sub(SHM_BASE) / SHM_PER_AGENT,
+            fits: (limits.shm_free.saturating_sub(SHM_BASE) / SHM_PER_AGENT_SQUARED).isqrt(),
         });
     }
     Ok(())
@@ -160,20 +166,20 @@ mod tests {
 
     #[test]
     fn a_small_dev_shm_names_its_size_and_what_fits() {
-        // A container's default 64 MiB: (64 − 2) MiB / 160 KiB = 396 agents.
+        // A container's default 64 MiB: √((64 − 7) MiB / 2 253 B) = √26 528 → 162 agents.
         let small = Limits {
             open_files: 65_536,
             shm_free: 64 << 20,
         };
-        assert_eq!(check(396, small), Ok(()));
-        let err = check(397, small).expect_err("too large for 64 MiB");
+        assert_eq!(check(162, small), Ok(()));
+        let err = check(163, small).expect_err("too large for 64 MiB");
         assert_eq!(
             err,
             TooLarge::SharedMemory {
-                agents: 397,
+                agents: 163,
                 need_mib: 65,
                 free_mib: 64,
-                fits: 396
+                fits: 162
             }
         );
     }

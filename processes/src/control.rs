@@ -54,8 +54,10 @@ pub(crate) struct ChildInit {
     pub(crate) run_id: String,
     /// The role it is to play; must match its subcommand.
     pub(crate) role: ChildRole,
-    /// The whole run plan (live faults injected so far included, for a restarted agent).
-    pub(crate) plan: RunPlan,
+    /// The whole run plan (live faults injected so far included, for a restarted agent); None
+    /// for a vehicle's agent, which gets everything it needs from the join (docs/protocol.md
+    /// §6), as an agent started by hand does.
+    pub(crate) plan: Option<RunPlan>,
     /// An agent started by `agent_restart` joins at this tick with fresh state (0 otherwise).
     pub(crate) start_tick: u64,
     /// Ticks the orchestrator grants at once at `--pace max`, for buffer sizing.
@@ -178,7 +180,7 @@ mod tests {
         let init = ChildInit {
             run_id: "abcd1234".into(),
             role: ChildRole::Agent { id: 3 },
-            plan: crate::tests::small_plan(),
+            plan: Some(crate::tests::small_plan()),
             start_tick: 0,
             grant_window: 512,
             wait: WaitStrategy::Hybrid {

@@ -29,6 +29,7 @@ use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactor
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
+use shoal_protocol::join::{JoinReply, JoinRequest};
 use shoal_protocol::lockstep::{
     Grant, InjectReply, InjectRequest, LIVE_FAULT_BYTES, LiveFaultMsg, NOT_PARKED, PHASE_DONE,
     PHASE_READY, ParkWord, Ready, SampleMsg, TickHeader,
@@ -76,7 +77,7 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+pub(crate) fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(name).map_err(err("service name"))
 }
 
@@ -172,6 +173,14 @@ pub(crate) struct RunServices {
         InjectRequest,
         (),
         InjectReply,
+        (),
+    >,
+    /// `join`: every vehicle agent's join request and the orchestrator's reply.
+    pub(crate) join: iceoryx2::service::port_factory::request_response::PortFactory<
+        Svc,
+        JoinRequest,
+        (),
+        JoinReply,
         (),
     >,
     /// `wake/<who>` of the plant, the channel and every agent.
@@ -340,6 +349,20 @@ impl RunServices {
             .max_nodes(nodes + 8)
             .create()
             .map_err(err(names::INJECT))?;
+        // Every vehicle's agent joins once (again after a restart), and a refused joiner leaves;
+        // a join stays active for the run, so each client needs one active request and each
+        // reply one slot.
+        let join = ps(names::JOIN)?
+            .request_response::<JoinRequest, JoinReply>()
+            .max_servers(1)
+            .max_clients(n_agents + 8)
+            .max_active_requests_per_client(1)
+            .max_response_buffer_size(1)
+            .max_borrowed_responses_per_pending_response(1)
+            .max_loaned_requests(1)
+            .max_nodes(nodes + 8)
+            .create()
+            .map_err(err(names::JOIN))?;
 
         let mut events = Vec::new();
         let mut blackboards = Vec::new();
@@ -388,6 +411,7 @@ impl RunServices {
             ready,
             live_faults,
             inject,
+            join,
             _events: events,
             _blackboards: blackboards,
         })

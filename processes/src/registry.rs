@@ -80,6 +80,23 @@ pub(crate) fn process_start(pid: u32) -> Option<u64> {
     rest.split_whitespace().nth(19)?.parse().ok()
 }
 
+/// Whether process `pid` exists and has not ended (a zombie, dead but not reaped, has).
+pub(crate) fn pid_alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|stat| {
+            let state = stat
+                .rsplit_once(')')?
+                .1
+                .split_whitespace()
+                .next()?
+                .chars()
+                .next()?;
+            Some(!matches!(state, 'Z' | 'X' | 'x'))
+        })
+        .unwrap_or(false)
+}
+
 impl RunEntry {
     /// Whether its orchestrator is still running (same pid, same start time).
     pub fn alive(&self) -> bool {

@@ -6,6 +6,7 @@
 //! - [`event`]: the rows of `events.csv`.
 //! - [`schedule`]: the resolved fault schedule plant, channel and orchestrator agree on.
 //! - [`lockstep`] and [`names`]: the process engine's own payloads and service names.
+//! - [`join`]: the handshake that hands an agent process its vehicle (fixed layouts only).
 //! - [`kind`], [`time`], [`rng`]: vehicle kinds, lockstep time and the seeded random streams.
 //!
 //! Nothing here does I/O. With the `iceoryx2` feature every payload derives iceoryx2's
@@ -18,6 +19,7 @@
 pub const PROTOCOL_VERSION: u32 = 1;
 
 pub mod event;
+pub mod join;
 pub mod kind;
 pub mod lockstep;
 pub mod names;

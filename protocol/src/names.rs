@@ -19,6 +19,8 @@ pub const READY: &str = "ready";
 pub const LIVE_FAULTS: &str = "live-faults";
 /// `shoal inject`'s request–response service to the orchestrator.
 pub const INJECT: &str = "inject";
+/// The join handshake: agent processes → orchestrator (request–response).
+pub const JOIN: &str = "join";
 
 /// The channel's per-tick deliveries to agent `id`.
 pub fn deliveries(id: u32) -> String {

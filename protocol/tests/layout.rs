@@ -64,3 +64,38 @@ fn the_lockstep_payloads_keep_their_layout() {
     assert_eq!(INJECT_REPLY_BYTES, 1024);
     pin!(InjectReply, size 16 + 1024, accepted @ 0, len @ 4, tick @ 8, message @ 16);
 }
+
+#[test]
+fn the_join_payloads_keep_their_layout() {
+    use shoal_protocol::join::{
+        FollowerConfigWire, FormationSlot, JOIN_MESSAGE_BYTES, JOIN_NAME_BYTES, JoinReply,
+        JoinRequest, LeaderPathWire, MAX_JOIN_OFFSETS, MAX_JOIN_STEPS, TauStep,
+    };
+    assert_eq!((JOIN_NAME_BYTES, JOIN_MESSAGE_BYTES), (48, 256));
+    assert_eq!((MAX_JOIN_OFFSETS, MAX_JOIN_STEPS), (512, 128));
+    pin!(JoinRequest, size 64, align 4,
+        protocol_version @ 0, pid @ 4, vehicle_id @ 8, name_len @ 12, name @ 16);
+    pin!(FormationSlot, size 32, id @ 0, _pad @ 4, offset_ned_m @ 8);
+    pin!(TauStep, size 56, tick @ 0, tau @ 8);
+    pin!(FollowerConfigWire, size 384,
+        offset_ned_m @ 0, reference @ 24, consensus @ 28, crab @ 32, feedforward @ 36,
+        hold @ 40, trigger_rule @ 44, has_tau_max @ 48, tau_max_len @ 52, neighbor_timeout_s @ 56,
+        consensus_bound_m @ 64, heartbeat_s @ 72, nominal_model_error @ 80, k @ 88, k_s @ 96,
+        k_r @ 104, epsilon @ 112, gamma_w @ 120, sigma_w @ 128, gamma_lambda @ 136,
+        sigma_lambda @ 144, lambda_min @ 152, lambda_deadzone @ 160, rbf_neurons @ 168,
+        rbf_width @ 176, trigger_alpha @ 184, trigger_beta @ 192, trigger_gamma @ 200,
+        trigger_sigma0 @ 208, trigger_sigma_min @ 216, trigger_threshold @ 224,
+        trigger_period_ticks @ 232, tau_max @ 240, trigger_weights @ 288);
+    assert_eq!(shoal_protocol::join::MAX_JOIN_POINTS, 64);
+    pin!(LeaderPathWire, size 1128,
+        kind @ 0, points_len @ 4, speed_mps @ 8, amplitude_m @ 16, omega_radps @ 24,
+        heading_rad @ 32, radius_m @ 40, phase_rad @ 48, turn_radius_m @ 56, start_ned_m @ 64,
+        center_ned_m @ 88, points_ned_m @ 104);
+    pin!(JoinReply, size 25520,
+        status @ 0, protocol_version @ 4, message_len @ 8, orchestrator_pid @ 12, message @ 16,
+        vehicle_id @ 272, dof @ 276, agent_kind @ 280, vehicle_slot @ 284, sends_samples @ 288,
+        receives @ 292, offsets_len @ 296, schedule_len @ 300, start_tick @ 304,
+        stop_tick @ 312, ticks @ 320, dt @ 328, tick_timeout_s @ 336, initial_state @ 344,
+        follower @ 448, offsets @ 832, schedule @ 17216, leader_path @ 24384,
+        leader_period_s @ 25512);
+}

@@ -331,14 +331,28 @@ fn channel_quick_json_has_core_and_process_rows() {
 }
 
 #[test]
-fn taps_quick_json_has_both_rows_with_the_same_trace_and_a_tap_that_read() {
+fn taps_quick_json_has_every_row_with_the_same_trace_and_a_tap_that_read() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let doc = run_json(&["bench", "taps", "--quick", "--json"]);
+    let script = shoal_tests::repo_path("examples/python/pd_follower.py");
+    let doc = run_json(&[
+        "bench",
+        "taps",
+        "--quick",
+        "--json",
+        "--python",
+        script.to_str().expect("utf-8"),
+    ]);
     assert_eq!(text(&doc, "bench"), "taps");
     assert!(!text(&doc["hardware"], "cpu").is_empty(), "{doc}");
     let rows = doc["results"].as_array().expect("results");
     let labels: Vec<&str> = rows.iter().map(|r| text(r, "taps")).collect();
-    assert_eq!(labels, ["none", "2 taps"]);
+    assert_eq!(
+        labels,
+        ["none", "2 taps", "USV 2 joined", "USV 2 in Python"]
+    );
+    // USV 2 joined by hand traces the all-internal run; the Python agent is another controller.
+    assert_eq!(rows[2]["trace_digest"], rows[0]["trace_digest"]);
+    assert_ne!(rows[3]["trace_digest"], rows[0]["trace_digest"]);
     for r in rows {
         assert_eq!(r["same_trace"].as_bool(), Some(true), "{r}");
         assert!(num(r, "ticks_per_s") > 0.0, "{r}");

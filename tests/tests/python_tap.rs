@@ -1,8 +1,10 @@
-//! The Python tap (`clients/python/shoal_tap.py`, iceoryx2's Python bindings) on a running
-//! swarm: it finds the run through `shoal ps --json`, reads `states` with its `ctypes` mirrors of
-//! docs/protocol.md's layouts and prints what the plant published (checked against the run's own
-//! `trajectory.csv`, so a wrong offset fails); and a tap that attaches and never reads leaves the
-//! run's trace exactly as without it. `.ci/run` installs the bindings (`iceoryx2==0.10.0`).
+//! The Python tap (`python3 -m shoal.tap` of the client package in `python/`, over iceoryx2's
+//! Python bindings) on a running swarm: it finds the run (through `shoal ps --json`, or the run
+//! registry), reads `states` with its `ctypes` mirrors of docs/protocol.md's layouts and prints
+//! what the plant published (checked against the run's own `trajectory.csv`, so a wrong offset
+//! fails); and a tap that attaches and never reads leaves the run's trace exactly as without it.
+//! The package runs from the checkout (`PYTHONPATH=python`); `.ci/run` installs the bindings
+//! (`iceoryx2==0.10.0`).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -29,10 +31,13 @@ fn wait_until_running(run_id: &str) {
     );
 }
 
+/// `python3 ARGS` with the checkout's client package first on the path.
 fn python(args: &[&str]) -> Command {
     let mut c = Command::new("python3");
     c.args(args)
-        .env("SHOAL", shoal_bin())
+        .env("PYTHONPATH", repo_path("python"))
+        // No __pycache__ folders in the checkout.
+        .env("PYTHONDONTWRITEBYTECODE", "1")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
@@ -41,23 +46,12 @@ fn python(args: &[&str]) -> Command {
 
 /// A Python tap on `service` of run `run_id` that attaches, prints `attached` and never reads.
 fn held_tap(run_id: &str, service: &str) -> std::process::Child {
-    let clients = repo_path("clients/python");
-    let script = format!(
-        "import sys, time\nsys.path.insert(0, {clients:?})\nimport shoal_tap\n\
-         run = shoal_tap.find_run(sys.argv[1], sys.argv[2])\n\
-         held = shoal_tap.open_states(run, sys.argv[3])\nprint('attached', flush=True)\n\
-         time.sleep(600)\n",
-        clients = clients.to_str().expect("utf-8")
-    );
-    python(&[
-        "-c",
-        &script,
-        shoal_bin().to_str().expect("utf-8"),
-        run_id,
-        service,
-    ])
-    .spawn()
-    .expect("python3")
+    let script = "import sys, time\nfrom shoal import Tap, attach\n\
+                  held = Tap(attach(sys.argv[1]), sys.argv[2])\n\
+                  print('attached', flush=True)\ntime.sleep(600)\n";
+    python(&["-c", script, run_id, service])
+        .spawn()
+        .expect("python3")
 }
 
 /// x and y of every vehicle at every tick of a run's trajectory.csv.
@@ -91,10 +85,20 @@ fn the_python_tap_prints_the_states_the_plant_published() {
         dir.to_str().expect("utf-8"),
     ]);
     wait_until_running(&run.run_id);
-    let tap = repo_path("clients/python/shoal_tap.py");
-    let mut child = python(&[tap.to_str().expect("utf-8"), &run.run_id, "--ticks", "100"])
-        .spawn()
-        .expect("python3");
+    // This one finds the run with `shoal ps --json`, the others through the registry.
+    let bin = shoal_bin();
+    let bin = bin.to_str().expect("utf-8");
+    let mut child = python(&[
+        "-m",
+        "shoal.tap",
+        &run.run_id,
+        "--ticks",
+        "100",
+        "--shoal",
+        bin,
+    ])
+    .spawn()
+    .expect("python3");
     wait_or_kill(&mut child, Duration::from_secs(60), "the tap");
     let out = child.wait_with_output().expect("tap output");
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -242,15 +246,9 @@ fn a_records_tap_misses_no_tick_and_reads_exactly_what_was_recorded_beside_a_sto
     .expect("the stopped tap's first line");
     assert_eq!(first_line.trim(), "attached");
     send_signal(stopped.id(), "STOP");
-    let tap = repo_path("clients/python/shoal_tap.py");
-    let reader = python(&[
-        tap.to_str().expect("utf-8"),
-        &run.run_id,
-        "--records",
-        "--precise",
-    ])
-    .spawn()
-    .expect("python3");
+    let reader = python(&["-m", "shoal.tap", &run.run_id, "--records", "--precise"])
+        .spawn()
+        .expect("python3");
     let (code, stderr, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{stderr}");
     let out = reader.wait_with_output().expect("reader");

@@ -27,7 +27,7 @@ use shoal_engine::{Member, Roster, TickSink};
 use shoal_protocol::time::{period_ticks, tick_time};
 use shoal_protocol::{
     AgentTelemetry, Event, EventKind, FaultAction, FaultSchedule, LinkSelector, ScheduledFault,
-    TELEMETRY_NONE, VehicleKind, VehicleRecord, VehicleState,
+    VehicleKind, VehicleRecord, VehicleState,
 };
 
 use crate::metrics::{Communication, FaultMetrics, FollowerMetrics};
@@ -204,7 +204,9 @@ impl Recorder {
         }
         for (member, rec) in self.vehicles.iter().zip(records) {
             let tel = &rec.telemetry;
-            if tel.kind != TELEMETRY_NONE && tel.triggered != 0 {
+            // By `triggered` alone: an agent from outside sends telemetry kind 0 (none of the
+            // DAFTC's figures) and still says when it sampled.
+            if tel.triggered != 0 {
                 self.events.push(
                     Event::new(k, EventKind::Trigger)
                         .node(member.id)

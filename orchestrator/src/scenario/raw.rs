@@ -124,6 +124,7 @@ pub(crate) struct RawVehicle {
     pub tau_max: Option<Vec<f64>>,
     pub control: Option<ControlOverride>,
     pub trigger: Option<TriggerOverride>,
+    pub external: Option<bool>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -415,6 +416,7 @@ impl RawVehicle {
             tau_max: v.tau_max.clone(),
             control: (!v.control.is_empty()).then(|| v.control.clone()),
             trigger: (!v.trigger.is_empty()).then(|| v.trigger.clone()),
+            external: v.external.then_some(true),
         }
     }
 }

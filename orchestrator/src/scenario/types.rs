@@ -416,6 +416,8 @@ pub(crate) struct Vehicle {
     pub control: ControlOverride,
     /// Keys of `[trigger]` this vehicle overrides.
     pub trigger: TriggerOverride,
+    /// Driven by an agent from outside the run (process engine, docs/protocol.md §6).
+    pub external: bool,
 }
 
 impl Vehicle {

@@ -759,6 +759,7 @@ fn vehicle(
         tau_max: rv.tau_max.clone(),
         control: control_over,
         trigger: trigger_over,
+        external: rv.external.unwrap_or(false),
     })
 }
 

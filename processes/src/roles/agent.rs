@@ -7,9 +7,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::Node;
 use shoal_agents::{AgentError, AgentSpec};
 use shoal_protocol::lockstep::SampleMsg;
-use shoal_protocol::{
-    Command, Delivery, FaultSchedule, LeaderEstimate, StateSample, VehicleState, names,
-};
+use shoal_protocol::{Command, Delivery, LeaderEstimate, StateSample, VehicleState, names};
 
 use crate::ipc::{self, IpcError, Parker, Svc, WaitError, Waker};
 use crate::wait::WaitStrategy;
@@ -19,8 +17,8 @@ use crate::wait::WaitStrategy;
 pub(crate) struct AgentNodeArgs {
     /// The agent to build (the node id comes from it).
     pub(crate) spec: AgentSpec,
-    /// The run's faults, for its `agent_crash` tick.
-    pub(crate) schedule: FaultSchedule,
+    /// The tick its scripted `agent_crash` stops it at, or K.
+    pub(crate) stop_tick: u64,
     /// This agent's vehicle's index in the plant's state list (None for the leader).
     pub(crate) vehicle_slot: Option<usize>,
     /// Whether it sends sample messages (a graph node: the leader or a closed-loop follower).
@@ -115,7 +113,7 @@ pub(crate) fn run(
     // The newest tick of the plant's states seen so far (the leader's clock).
     let mut clock_through: Option<u64> = None;
     for k in args.start_tick..args.ticks {
-        if !args.schedule.agent_alive(id, k) {
+        if k >= args.stop_tick {
             // Release the park word before saying done: the orchestrator SIGKILLs us once we
             // have, and a writer killed holding it would lock out the restarted agent.
             let rescued = waiter.rescued();

@@ -15,8 +15,11 @@ use plant::PlantNodeArgs;
 
 use crate::control::{ChildRole, receive_init};
 use crate::ipc;
+use crate::ipc::Svc;
 use crate::registry::{iox_prefix, iox_root};
 use crate::supervisor::layout_of;
+use crate::wait::WaitStrategy;
+use iceoryx2::prelude::Node;
 
 /// Backstop of every wait once the run is going. Liveness is the supervisor's: it names a
 /// stopped or silent process within about 2 s and lets a starved one go slowly (up to a minute
@@ -54,6 +57,102 @@ fn mute_tick(id: u32) -> Option<u64> {
 }
 /// The first wait also covers every other process's start-up (seconds for 100 agents).
 const STARTUP_DEADLINE: Duration = Duration::from_secs(60);
+/// How long `shoal agent --join` waits for a run it was given to show up in the registry.
+const REGISTER_PATIENCE: Duration = Duration::from_secs(5);
+/// How long an agent waits for the run's join service and its answer.
+const JOIN_PATIENCE: Duration = Duration::from_secs(30);
+
+/// What the agent shell runs, from a granted join.
+fn agent_args(
+    joined: &crate::join::Joined,
+    wait: WaitStrategy,
+    mute_at: Option<u64>,
+) -> AgentNodeArgs {
+    let r = &joined.reply;
+    AgentNodeArgs {
+        spec: joined.spec.clone(),
+        stop_tick: r.stop_tick,
+        vehicle_slot: Some(r.vehicle_slot as usize),
+        sends_samples: r.sends_samples == 1,
+        receives: r.receives == 1,
+        start_tick: r.start_tick,
+        ticks: r.ticks,
+        deadline: WAIT_DEADLINE,
+        startup_deadline: STARTUP_DEADLINE,
+        wait,
+        mute_at,
+    }
+}
+
+/// Run the agent shell; after a scripted crash (or the mute hook) it stays until the run ends
+/// or the orchestrator kills it.
+fn run_agent(
+    node: &Node<Svc>,
+    args: AgentNodeArgs,
+    abandoned: &dyn Fn() -> bool,
+) -> Result<(), String> {
+    match agent::run(node, args, abandoned) {
+        Ok(end) if end != AgentEnd::Finished => {
+            while !abandoned() {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Ok(())
+        }
+        Ok(_) => Ok(()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// `shoal agent --join RUN_ID --vehicle NAME`: the built-in agent of one vehicle of a running
+/// simulation, started by hand; it joins through the protocol (speaking `version`) exactly as
+/// the orchestrator's own agents do. Returns the exit code: 0 done, 2 no such run or refused,
+/// 3 failed.
+pub fn join_main(run_id: &str, vehicle: &str, version: u32) -> u8 {
+    // A run prints its id before it registers: give one that was just started a moment.
+    let until = std::time::Instant::now() + REGISTER_PATIENCE;
+    while crate::registry::find_live(run_id).is_none() {
+        if std::time::Instant::now() >= until {
+            eprintln!("error: no running simulation has the id {run_id:?} (shoal ps lists them)");
+            return 2;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let (prefix, root) = (iox_prefix(run_id), iox_root(run_id));
+    let node = match ipc::run_config(&prefix, &root)
+        .and_then(|cfg| ipc::run_node(&cfg, &format!("joiner-{}", std::process::id())))
+    {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!("error: run {run_id}: {e}");
+            return 3;
+        }
+    };
+    let joined = match crate::join::join(&node, version, 0, vehicle, JOIN_PATIENCE) {
+        Ok(j) => j,
+        Err(e @ crate::join::JoinError::Refused(_)) => {
+            eprintln!("error: {vehicle}: {e}");
+            return 2;
+        }
+        Err(e) => {
+            eprintln!("error: {vehicle}: {e}");
+            return 3;
+        }
+    };
+    eprintln!("{vehicle}: {}", joined.reply.message());
+    // As the run's own children do: beside CPU hogs the default slice costs every hop.
+    if let Some(slice) = lockstep_slice() {
+        let _ = crate::affinity::request_slice(slice);
+    }
+    let args = agent_args(&joined, WaitStrategy::LOCKSTEP, None);
+    match run_agent(&node, args, &|| joined.ended()) {
+        Ok(()) => 0,
+        Err(_) if joined.ended() => 3,
+        Err(e) => {
+            eprintln!("error: {vehicle}: {e}");
+            3
+        }
+    }
+}
 
 /// Run the role `want` of run `run_id` (`role_name` is its subcommand, for messages); returns
 /// the process exit code: 0 done, 2 started by hand or handed another role's start-up message,
@@ -98,15 +197,13 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
             return 3;
         }
     };
-    let plan = &init.plan;
-    let layout = layout_of(plan);
     let wait = init.wait;
-    let result: Result<(), String> = match init.role {
-        ChildRole::Plant => plant::run(
+    let result: Result<(), String> = match (init.role, init.plan.as_ref()) {
+        (ChildRole::Plant, Some(plan)) => plant::run(
             &node,
             PlantNodeArgs {
                 cfg: plan.plant.clone(),
-                layout,
+                layout: layout_of(plan),
                 ticks: plan.ticks,
                 deadline: WAIT_DEADLINE,
                 startup_deadline: STARTUP_DEADLINE,
@@ -115,11 +212,11 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
             &abandoned,
         )
         .map_err(|e| e.to_string()),
-        ChildRole::Channel => channel::run(
+        (ChildRole::Channel, Some(plan)) => channel::run(
             &node,
             ChannelNodeArgs {
                 cfg: plan.channel.clone(),
-                layout,
+                layout: layout_of(plan),
                 ticks: plan.ticks,
                 deadline: WAIT_DEADLINE,
                 startup_deadline: STARTUP_DEADLINE,
@@ -128,37 +225,51 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
             &abandoned,
         )
         .map_err(|e| e.to_string()),
-        ChildRole::Agent { id } => {
-            let Some(spec) = plan.agent(id).cloned() else {
-                eprintln!("error: agent {id}: no such node in the run");
-                return 3;
-            };
-            let args = AgentNodeArgs {
-                spec,
-                schedule: plan.schedule.clone(),
-                vehicle_slot: plan.vehicle_slot(id),
-                sends_samples: plan.sends_samples(id),
-                receives: plan.is_follower(id),
-                start_tick: init.start_tick,
-                ticks: plan.ticks,
-                deadline: WAIT_DEADLINE,
-                startup_deadline: STARTUP_DEADLINE,
-                wait,
-                mute_at: mute_tick(id),
-            };
-            match agent::run(&node, args, &abandoned) {
-                Ok(end) if end != AgentEnd::Finished => {
-                    // A scripted crash (or the mute hook): stop here and wait for the
-                    // orchestrator's SIGKILL.
-                    while !gone.is_gone() {
-                        std::thread::sleep(Duration::from_millis(20));
-                    }
-                    Ok(())
-                }
-                Ok(_) => Ok(()),
+        // The leader is not a vehicle and is never handed out by a join.
+        (ChildRole::Agent { id: 0 }, Some(plan)) => match plan.agent(0).cloned() {
+            None => Err("the plan has no leader".to_string()),
+            Some(spec) => {
+                let args = AgentNodeArgs {
+                    spec,
+                    stop_tick: crate::join::stop_tick(plan, 0, init.start_tick),
+                    vehicle_slot: None,
+                    sends_samples: true,
+                    receives: false,
+                    start_tick: init.start_tick,
+                    ticks: plan.ticks,
+                    deadline: WAIT_DEADLINE,
+                    startup_deadline: STARTUP_DEADLINE,
+                    wait,
+                    mute_at: mute_tick(0),
+                };
+                run_agent(&node, args, &abandoned)
+            }
+        },
+        // A vehicle's agent joins the run like any agent from outside would.
+        (ChildRole::Agent { id }, None) => {
+            match crate::join::join(
+                &node,
+                shoal_protocol::PROTOCOL_VERSION,
+                id,
+                "",
+                JOIN_PATIENCE,
+            ) {
                 Err(e) => Err(e.to_string()),
+                Ok(joined) => {
+                    let args = agent_args(&joined, wait, mute_tick(id));
+                    run_agent(&node, args, &|| abandoned() || joined.ended())
+                }
             }
         }
+        (role, _) => Err(format!(
+            "the start-up message for {} is malformed (plan {})",
+            role.label(),
+            if init.plan.is_some() {
+                "given"
+            } else {
+                "missing"
+            }
+        )),
     };
     match result {
         Ok(()) => 0,

@@ -12,13 +12,14 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::Node;
 use shoal_engine::{Interrupted, LoopOutcome, RunPlan, Stop, TickSink};
 use shoal_protocol::lockstep::{
-    Grant, PHASE_DONE, PHASE_READY, READY_CHANNEL, READY_PLANT, Ready, TickHeader,
+    Grant, PHASE_DONE, PHASE_READY, READY_AGENT, READY_CHANNEL, READY_PLANT, Ready, TickHeader,
 };
 use shoal_protocol::{ScheduledFault, names};
 
 use crate::children::{ChildProc, shut_down};
 use crate::control::{ChildInit, ChildRole};
 use crate::ipc::{self, IpcError, ParkWatch, RunLayout, RunServices, Svc, Waker};
+use crate::join::{Holder, JoinDesk, Verdict as JoinVerdict};
 use crate::registry::{self, RunEntry};
 use crate::wait::WaitStrategy;
 pub use units::Pace;
@@ -71,6 +72,48 @@ pub struct ProcessOptions<'a> {
     pub taps: usize,
     /// Where live faults are validated (None: the run refuses them).
     pub intake: Option<&'a mut dyn FaultIntake>,
+    /// Vehicles driven from outside the run, and how long the run waits for them.
+    pub external: ExternalAgents,
+}
+
+/// Vehicles whose agent the run does not start: an agent from outside joins for each
+/// (docs/protocol.md §6).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExternalAgents {
+    /// Their node ids.
+    pub ids: Vec<u32>,
+    /// How long start-up waits for each one's agent to join.
+    pub join_timeout: Duration,
+    /// How long one may take over a tick before the run declares it gone.
+    pub tick_timeout: Duration,
+}
+
+impl Default for ExternalAgents {
+    fn default() -> Self {
+        Self {
+            ids: Vec::new(),
+            join_timeout: DEFAULT_JOIN_TIMEOUT,
+            tick_timeout: DEFAULT_TICK_TIMEOUT,
+        }
+    }
+}
+
+/// How long start-up waits for an external agent by default: time to start one by hand.
+pub const DEFAULT_JOIN_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long an external agent may take over one tick by default.
+pub const DEFAULT_TICK_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// An external agent's place in the run, as the supervisor follows it.
+struct External {
+    id: u32,
+    /// Who joined for it.
+    pid: Option<u32>,
+    /// When it joined.
+    joined_at: Option<Instant>,
+    /// It said it opened its ports.
+    ready: bool,
+    /// It said it ran its last tick.
+    said_done: bool,
 }
 
 /// What the engine hands back: the loop figures and the final states for the recorder.
@@ -147,6 +190,11 @@ struct Supervisor<'a> {
     pace: Pace,
     layout: RunLayout,
     children: Vec<ChildProc>,
+    /// The join desk every vehicle's agent joins at.
+    desk: JoinDesk,
+    /// The vehicles driven from outside.
+    externals: Vec<External>,
+    tick_timeout: Duration,
 }
 
 impl Supervisor<'_> {
@@ -163,7 +211,11 @@ impl Supervisor<'_> {
         ChildInit {
             run_id: self.run_id.to_string(),
             role,
-            plan: self.plan.clone(),
+            // A vehicle's agent gets its part from the join, as one from outside does.
+            plan: match role {
+                ChildRole::Agent { id } if id != 0 => None,
+                _ => Some(self.plan.clone()),
+            },
             start_tick,
             grant_window: self.layout.grant_window,
             wait: match self.pace {
@@ -179,8 +231,73 @@ impl Supervisor<'_> {
         let child = ChildProc::spawn(&self.exe, &self.logs, &init).map_err(|e| {
             ProcessError::Failed(format!("cannot start the {} process: {e}", role.label()))
         })?;
+        if let ChildRole::Agent { id } = role
+            && id != 0
+        {
+            self.desk.reseat(id, Holder::Child(child.pid()), start_tick);
+        }
         self.children.push(child);
         Ok(())
+    }
+
+    /// Answer every join request; say what happened to those from outside.
+    fn serve_joins(&mut self) -> Result<(), ProcessError> {
+        for verdict in self.desk.serve(&self.plan)? {
+            match verdict {
+                JoinVerdict::Accepted { id, pid } => {
+                    if let Some(x) = self.externals.iter_mut().find(|x| x.id == id) {
+                        x.pid = Some(pid);
+                        x.joined_at = Some(Instant::now());
+                        eprintln!("{}: an agent joined (pid {pid})", self.vehicle_name(id));
+                    }
+                }
+                JoinVerdict::Refused { pid, message } => {
+                    eprintln!("refused a join from pid {pid}: {message}");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn vehicle_name(&self, id: u32) -> String {
+        self.plan
+            .roster
+            .get(id)
+            .map_or_else(|| format!("node {id}"), |m| m.name.clone())
+    }
+
+    /// The one-line error for an external agent that is gone: its process ended.
+    fn external_casualty(&self, t: f64) -> Option<String> {
+        self.externals.iter().find_map(|x| {
+            let pid = x.pid?;
+            (!x.said_done && !registry::pid_alive(pid)).then(|| {
+                format!(
+                    "the external agent of {} (pid {pid}) is gone at t = {t:.2} s: its process ended",
+                    self.vehicle_name(x.id)
+                )
+            })
+        })
+    }
+
+    /// External agents that may hold the run: every one not done. When every process of the
+    /// run waits, one of them has the tick (one stopped while parked stays parked, so the park
+    /// word cannot clear it).
+    fn external_holders(&self, watches: &ParkWatches) -> Vec<String> {
+        self.externals
+            .iter()
+            .filter(|x| !x.said_done)
+            .map(|x| {
+                let parked = watches
+                    .of(ChildRole::Agent { id: x.id })
+                    .and_then(ParkWatch::parked)
+                    .map_or_else(String::new, |k| format!(", parked for tick {k}"));
+                format!(
+                    "the external agent of {} (pid {}{parked})",
+                    self.vehicle_name(x.id),
+                    x.pid.map_or_else(|| "?".into(), |p| p.to_string())
+                )
+            })
+            .collect()
     }
 
     fn name_of(&self, role: ChildRole) -> String {
@@ -249,6 +366,7 @@ impl Supervisor<'_> {
         after: &[(usize, Look)],
         stalled: Duration,
         at: &str,
+        holders: &[String],
     ) -> Result<Verdict, ProcessError> {
         if after.is_empty() {
             return Err(ProcessError::Failed(format!(
@@ -271,6 +389,20 @@ impl Supervisor<'_> {
                     stalled.as_secs_f64()
                 )))
             }
+            // Every process of the run waits, and an agent from outside is not done: it has
+            // the tick, and may take up to its tick timeout over it.
+            Verdict::AllWaiting if !holders.is_empty() => {
+                if stalled < self.tick_timeout {
+                    return Ok(Verdict::Unclear);
+                }
+                Err(ProcessError::Failed(format!(
+                    "{} has not answered for {:.1} s {at}: the run declares it gone (its tick \
+                     timeout is {:.1} s)",
+                    holders.join(" and "),
+                    stalled.as_secs_f64(),
+                    self.tick_timeout.as_secs_f64()
+                )))
+            }
             Verdict::AllWaiting => {
                 let list: Vec<String> = after
                     .iter()
@@ -290,6 +422,23 @@ impl Supervisor<'_> {
             }
             v => Ok(v),
         }
+    }
+
+    /// Note a ready or done message from an external agent; false if it is not from one.
+    fn external_said(&mut self, msg: &Ready) -> bool {
+        let Some(x) = self
+            .externals
+            .iter_mut()
+            .find(|x| msg.role == READY_AGENT && x.id == msg.id && x.pid == Some(msg.pid))
+        else {
+            return false;
+        };
+        if msg.phase == PHASE_READY {
+            x.ready = true;
+        } else if msg.phase == PHASE_DONE {
+            x.said_done = true;
+        }
+        true
     }
 
     /// The live child that sent `msg` (its role and id), if any.
@@ -390,6 +539,7 @@ pub fn run(
     let setup_started = Instant::now();
     let agents = layout_of(plan).agents.len() as u64;
     crate::capacity::check(agents, crate::capacity::machine_limits())?;
+    check_externals(plan, &opts.external.ids)?;
     // Register before creating any file, so a concurrent start-up's clean-up leaves ours alone.
     let entry = RunEntry {
         run_id: opts.run_id.clone(),
@@ -412,7 +562,7 @@ pub fn run(
                 id: m.id,
                 name: m.name.clone(),
                 kind: m.kind,
-                external: false,
+                external: opts.external.ids.contains(&m.id),
             })
             .collect(),
     };
@@ -437,6 +587,10 @@ pub fn run(
         let services = RunServices::create(&node, &layout, opts.taps)?;
         let exe = std::env::current_exe()
             .map_err(|e| ProcessError::Failed(format!("locating the shoal binary: {e}")))?;
+        let mut desk = JoinDesk::open(&services, opts.external.tick_timeout)?;
+        for &id in &opts.external.ids {
+            desk.reseat(id, Holder::Outside, 0);
+        }
         let mut sup = Supervisor {
             plan: plan.clone(),
             exe,
@@ -445,6 +599,20 @@ pub fn run(
             pace: opts.pace,
             layout,
             children: Vec::new(),
+            desk,
+            externals: opts
+                .external
+                .ids
+                .iter()
+                .map(|&id| External {
+                    id,
+                    pid: None,
+                    joined_at: None,
+                    ready: false,
+                    said_done: false,
+                })
+                .collect(),
+            tick_timeout: opts.external.tick_timeout,
         };
         let outcome = drive(
             &node,
@@ -457,6 +625,7 @@ pub fn run(
             entry,
             &mut progress,
         );
+        sup.release_externals(Duration::from_secs(1));
         shut_down(&mut sup.children, Duration::from_millis(300));
         drop(services);
         drop(node);
@@ -465,6 +634,56 @@ pub fn run(
     registry::remove_iox_files(&run_id);
     registry::remove_entry(&run_id);
     result
+}
+
+/// Refuse what an external vehicle cannot do: the run cannot crash or restart an agent it did
+/// not start.
+fn check_externals(plan: &RunPlan, ids: &[u32]) -> Result<(), ProcessError> {
+    for &id in ids {
+        let Some(m) = plan
+            .roster
+            .get(id)
+            .filter(|_| id != 0 && plan.vehicle_slot(id).is_some())
+        else {
+            return Err(ProcessError::Failed(format!(
+                "external node {id}: not a vehicle of the run"
+            )));
+        };
+        if let Some(f) = plan.schedule.faults.iter().find(|f| {
+            f.action.vehicle() == Some(id)
+                && matches!(
+                    f.action,
+                    shoal_protocol::FaultAction::AgentCrash { .. }
+                        | shoal_protocol::FaultAction::AgentRestart { .. }
+                )
+        }) {
+            return Err(ProcessError::Failed(format!(
+                "{} is driven from outside, but fault #{} ({}) crashes or restarts its agent: \
+                 the run can only do that to an agent it starts",
+                m.name,
+                f.index,
+                f.action.kind_name()
+            )));
+        }
+    }
+    Ok(())
+}
+
+impl Supervisor<'_> {
+    /// End every join and give the agents from outside up to `grace` to leave (they drop their
+    /// ports before the run's files go).
+    fn release_externals(&mut self, grace: Duration) {
+        self.desk.close();
+        let until = Instant::now() + grace;
+        while Instant::now() < until
+            && self
+                .externals
+                .iter()
+                .any(|x| x.pid.is_some_and(registry::pid_alive))
+        {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
 }
 
 fn raise_fd_limit() {
@@ -491,12 +710,15 @@ fn start_children(
     sup: &mut Supervisor<'_>,
     stop: &Stop,
     setup_started: Instant,
+    join_timeout: Duration,
 ) -> Result<ReadySubscriber, ProcessError> {
     let ready_sub = ipc::subscriber(&services.ready, "ready subscriber")?;
     sup.spawn(ChildRole::Plant, 0)?;
     sup.spawn(ChildRole::Channel, 0)?;
     for id in sup.layout.agents.clone() {
-        sup.spawn(ChildRole::Agent { id }, 0)?;
+        if sup.externals.iter().all(|x| x.id != id) {
+            sup.spawn(ChildRole::Agent { id }, 0)?;
+        }
     }
     let expected = sup.children.len();
     let mut ready = 0usize;
@@ -504,19 +726,47 @@ fn start_children(
     // mapping its shared memory while a build runs beside it) starts as long as it progresses;
     // a child that hangs still ends the start-up within the limit of the last one that came up.
     let mut last_progress = setup_started;
-    while ready < expected {
+    while ready < expected || sup.externals.iter().any(|x| !x.ready) {
+        sup.serve_joins()?;
         while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
+            if sup.external_said(&msg) {
+                continue;
+            }
             if let Some(c) = sup.sender_of(&msg) {
                 c.joined = true;
             }
             ready += 1;
             last_progress = Instant::now();
         }
-        if let Some(msg) = sup.casualty(0.0, false) {
+        if let Some(msg) = sup
+            .casualty(0.0, false)
+            .or_else(|| sup.external_casualty(0.0))
+        {
             return Err(ProcessError::Failed(format!("{msg} (during start-up)")));
         }
         stop.check()?;
-        if last_progress.elapsed() > STARTUP_STALL {
+        for x in &sup.externals {
+            let name = sup.vehicle_name(x.id);
+            match x.joined_at {
+                None if setup_started.elapsed() > join_timeout => {
+                    return Err(ProcessError::Failed(format!(
+                        "no agent joined for {name} within {:.0} s (start one with: shoal agent \
+                         --join {} --vehicle {name:?})",
+                        join_timeout.as_secs_f64(),
+                        sup.run_id
+                    )));
+                }
+                Some(at) if !x.ready && at.elapsed() > STARTUP_STALL => {
+                    return Err(ProcessError::Failed(format!(
+                        "the external agent of {name} joined but did not open its ports within \
+                         {:.0} s",
+                        STARTUP_STALL.as_secs_f64()
+                    )));
+                }
+                _ => {}
+            }
+        }
+        if ready < expected && last_progress.elapsed() > STARTUP_STALL {
             return Err(ProcessError::Failed(format!(
                 "only {ready} of {expected} processes started: none came up in the last {:.0} s",
                 STARTUP_STALL.as_secs_f64()
@@ -554,7 +804,9 @@ fn drain_ready(
     reports: &mut DoneReports,
 ) -> Result<(), ProcessError> {
     while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
-        if let Some(c) = sup.sender_of(&msg) {
+        if !sup.external_said(&msg)
+            && let Some(c) = sup.sender_of(&msg)
+        {
             if msg.phase == PHASE_READY {
                 c.joined = true;
             } else if msg.phase == PHASE_DONE {
@@ -575,7 +827,8 @@ fn collect_done(
     grace: Duration,
 ) -> Result<DoneReports, ProcessError> {
     let until = Instant::now() + grace;
-    while reports.rescued.len() < sup.children.len() && Instant::now() < until {
+    while reports.rescued.len() < sup.children.len() + sup.externals.len() && Instant::now() < until
+    {
         while let Some(msg) = ready_sub.receive().map_err(|e| IpcError::new("ready", e))? {
             reports.take(sup, &msg);
         }
@@ -627,7 +880,13 @@ fn drive(
         .server_builder()
         .create()
         .map_err(|e| IpcError::new("inject server", e))?;
-    let ready_sub = start_children(services, sup, stop, setup_started)?;
+    let ready_sub = start_children(
+        services,
+        sup,
+        stop,
+        setup_started,
+        opts.external.join_timeout,
+    )?;
     let mut reports = DoneReports::default();
     let _ = entry.store();
     let startup_s = setup_started.elapsed().as_secs_f64();
@@ -721,6 +980,7 @@ fn drive(
             assembler.events(msg.user_header().tick, msg.payload());
         }
         // Restarted agents say they are ready, crashed ones that they are done.
+        sup.serve_joins()?;
         drain_ready(&ready_sub, sup, &mut reports)?;
         let mut moved = false;
         while let Some(t) = assembler.pop() {
@@ -760,7 +1020,10 @@ fn drive(
                 rescued: reports.rescued,
             });
         }
-        if let Some(msg) = sup.casualty(t, granted == ticks) {
+        if let Some(msg) = sup
+            .casualty(t, granted == ticks)
+            .or_else(|| sup.external_casualty(t))
+        {
             return Err(ProcessError::Failed(msg));
         }
         stop.check()?;
@@ -778,7 +1041,13 @@ fn drive(
                 Some(s) => {
                     let looks = sup.look(&watches);
                     let stalled = now.duration_since(last_tick_at);
-                    match sup.judge_stall(&s.looks, &looks, stalled, &at)? {
+                    match sup.judge_stall(
+                        &s.looks,
+                        &looks,
+                        stalled,
+                        &at,
+                        &sup.external_holders(&watches),
+                    )? {
                         Verdict::Starved => {
                             if stalled > STARVED_LIMIT {
                                 return Err(ProcessError::Failed(format!(

@@ -247,6 +247,7 @@ fn run_once(
                 collect_ticks: false,
                 taps: shoal_processes::ipc::DEFAULT_TAPS,
                 intake: None,
+                external: Default::default(),
             };
             match shoal_processes::run(plan, opts, &mut rec, stop, |_| {}) {
                 Ok(o) => (o.outcome.ticks, o.outcome.wall_s, o.outcome.final_states),

@@ -809,13 +809,21 @@ pub(crate) struct ProcessRun {
 /// Run `plan` on the process engine at full pace with a temporary run folder (kept, with the
 /// children's logs, only if the run fails).
 pub(crate) fn process_once(plan: &RunPlan, tmp: &mut TempRuns, stop: &Stop) -> Result<ProcessRun> {
-    process_once_as(plan, crate::run::new_run_id(), tmp, stop)
+    process_once_as(
+        plan,
+        crate::run::new_run_id(),
+        Default::default(),
+        tmp,
+        stop,
+    )
 }
 
-/// [`process_once`] under a run id chosen beforehand (so that a tap can look for it).
+/// [`process_once`] under a run id chosen beforehand (so that a tap or an external agent can
+/// look for it), with `external` vehicles.
 pub(crate) fn process_once_as(
     plan: &RunPlan,
     run_id: String,
+    external: shoal_processes::ExternalAgents,
     tmp: &mut TempRuns,
     stop: &Stop,
 ) -> Result<ProcessRun> {
@@ -829,6 +837,7 @@ pub(crate) fn process_once_as(
         collect_ticks: true,
         taps: shoal_processes::ipc::DEFAULT_TAPS,
         intake: None,
+        external,
     };
     let outcome = match shoal_processes::run(plan, opts, &mut rec, stop, |_| {}) {
         Ok(o) => o,

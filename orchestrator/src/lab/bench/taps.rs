@@ -1,20 +1,27 @@
-//! `shoal bench taps`: what outside readers cost the lockstep.
+//! `shoal bench taps`: what outside readers and outside agents cost the lockstep.
 //!
 //! # Method
 //! * The paper scenario (`--quick`: its first 100 s), process engine, `--pace max`, each run a
 //!   real run with its recorder (as `shoal bench lockstep` runs it).
-//! * Two rows: `none` (no tap attached) and `2 taps` (two Rust taps of `shoal_processes::tap`
-//!   on `records`, each on its own thread and iceoryx2 node in this process: one reads every
-//!   message as it comes, polling every millisecond; the other attaches and never reads, a
-//!   stopped reader). The taps attach while the run starts up and are stopped once it is done.
-//! * The runs alternate (none, taps, none, …) so that a change of load on the shared machine
-//!   hits both rows alike; `ticks_per_s` = ticks / the tick loop's wall time, median over the
-//!   repeats; `ratio_to_none` = the tapped row's median over the untapped one's.
-//! * The checks (`ratio ≥ 0.9`, the same trace) are reported, never asserted.
+//! * Rows: `none` (no tap, every agent the run's own); `2 taps` (two Rust taps of
+//!   `shoal_processes::tap` on `records`, each on its own thread and iceoryx2 node in this
+//!   process: one reads every message as it comes, polling every millisecond; the other attaches
+//!   and never reads, a stopped reader); `USV 2 joined` (USV 2 external, driven by the built-in
+//!   agent started as `shoal agent --join`); `USV 2 in Python` (USV 2 external, driven by
+//!   `examples/python/pd_follower.py`, a PD formation keeper on the Python client, when python3
+//!   with iceoryx2 is there: another controller, so another trace). Taps and agents attach while
+//!   the run starts up.
+//! * The runs alternate (none, taps, joined, Python, none, …) so that a change of load on the
+//!   shared machine hits every row alike; `ticks_per_s` = ticks / the tick loop's wall time,
+//!   median over the repeats; `ratio_to_none` = the row's median over the `none` row's.
+//! * The checks (taps: `ratio ≥ 0.9` and the same trace; joined: the same trace; Python: the
+//!   same trace in every repeat) are reported, never asserted.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow, bail};
 use serde::Serialize;
@@ -32,7 +39,32 @@ pub(crate) struct TapsOpts {
     pub progress: bool,
     /// Runs per row (default 3, `--quick` 1).
     pub repeats: Option<usize>,
+    /// The Python agent of the `USV 2 in Python` row (None: no such row).
+    pub python_agent: Option<PathBuf>,
 }
+
+/// The rows, in the order each repeat runs them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Row {
+    None,
+    Taps,
+    Joined,
+    Python,
+}
+
+impl Row {
+    fn label(self) -> &'static str {
+        match self {
+            Row::None => "none",
+            Row::Taps => "2 taps",
+            Row::Joined => "USV 2 joined",
+            Row::Python => "USV 2 in Python",
+        }
+    }
+}
+
+/// The vehicle the agent rows drive from outside.
+const EXTERNAL: &str = "USV 2";
 
 /// The JSON document of `shoal bench taps --json`.
 pub(crate) type TapsReport = BenchDoc<TapsResult, TapsSettings>;
@@ -51,7 +83,7 @@ pub(crate) struct TapsSettings {
 /// One measured row.
 #[derive(Debug, Clone, Serialize)]
 pub(crate) struct TapsResult {
-    /// `none` or `2 taps`.
+    /// `none`, `2 taps`, `USV 2 joined` or `USV 2 in Python`.
     pub taps: String,
     pub ticks: u64,
     pub repeats: usize,
@@ -64,7 +96,8 @@ pub(crate) struct TapsResult {
     /// The reading tap: `records` messages read and ticks it missed, summed over the repeats.
     pub tap_messages: u64,
     pub tap_missed: u64,
-    /// Whether every run of the row traced the first untapped run's digest.
+    /// Whether every run of the row traced the first untapped run's digest (the Python row:
+    /// its own first run's).
     pub same_trace: bool,
     pub trace_digest: String,
     pub run_ids: Vec<String>,
@@ -79,13 +112,14 @@ struct Once {
 
 fn run_once(
     plan: &shoal_engine::RunPlan,
-    tapped: bool,
+    row: Row,
+    python_agent: Option<&Path>,
     tmp: &mut TempRuns,
     stop: &Stop,
 ) -> Result<Once> {
     let run_id = crate::run::new_run_id();
     let done = Arc::new(AtomicBool::new(false));
-    let taps = if tapped {
+    let taps = if row == Row::Taps {
         vec![
             tap::spawn(&run_id, TapMode::Read, Arc::clone(&done)),
             tap::spawn(&run_id, TapMode::Hold, Arc::clone(&done)),
@@ -93,8 +127,25 @@ fn run_once(
     } else {
         Vec::new()
     };
-    let run = process_once_as(plan, run_id.clone(), tmp, stop);
+    let mut external = shoal_processes::ExternalAgents::default();
+    let agent = match (row, python_agent) {
+        (Row::Joined, _) => Some(joined_agent(&run_id)?),
+        (Row::Python, Some(script)) => Some(python_agent_process(script, &run_id)?),
+        _ => None,
+    };
+    if agent.is_some() {
+        let id = plan
+            .roster
+            .vehicles()
+            .find(|m| m.name == EXTERNAL)
+            .map(|m| m.id)
+            .ok_or_else(|| anyhow!("the paper scenario has no {EXTERNAL}"))?;
+        external.ids.push(id);
+        external.join_timeout = Duration::from_secs(30);
+    }
+    let run = process_once_as(plan, run_id.clone(), external, tmp, stop);
     done.store(true, Ordering::Relaxed);
+    let agent_err = agent.map(finish_agent);
     let mut reports = Vec::new();
     for t in taps {
         let report = t
@@ -103,8 +154,12 @@ fn run_once(
             .map_err(|e| anyhow!("tap: {e}"))?;
         reports.push(report);
     }
-    let run = run?;
-    if tapped && !reports.iter().all(|r| r.attached) {
+    let run = match (run, agent_err) {
+        (Ok(r), _) => r,
+        (Err(e), Some(err)) if !err.is_empty() => bail!("{e} (the agent said: {err})"),
+        (Err(e), _) => return Err(e),
+    };
+    if row == Row::Taps && !reports.iter().all(|r| r.attached) {
         bail!("run {run_id}: a tap never attached");
     }
     Ok(Once {
@@ -113,6 +168,78 @@ fn run_once(
         digest: run.digest,
         reading: reports.first().copied().unwrap_or_default(),
     })
+}
+
+/// `shoal agent --join RUN --vehicle "USV 2"`: the built-in agent, joined by hand.
+fn joined_agent(run_id: &str) -> Result<Child> {
+    let exe = std::env::current_exe().map_err(|e| anyhow!("locating the shoal binary: {e}"))?;
+    Command::new(exe)
+        .args(["agent", "--join", run_id, "--vehicle", EXTERNAL])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| anyhow!("starting shoal agent --join: {e}"))
+}
+
+/// `python3 SCRIPT RUN` with the repository's Python client on the path.
+fn python_agent_process(script: &Path, run_id: &str) -> Result<Child> {
+    let mut cmd = Command::new("python3");
+    cmd.arg(script)
+        .arg(run_id)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    if let Some(client) = python_client_dir(script) {
+        cmd.env("PYTHONPATH", client);
+    }
+    cmd.spawn()
+        .map_err(|e| anyhow!("starting python3 {}: {e}", script.display()))
+}
+
+/// `<repo>/python` for a script in `<repo>/examples/python/`, if it is there.
+fn python_client_dir(script: &Path) -> Option<PathBuf> {
+    let dir = script.parent()?.parent()?.parent()?.join("python");
+    dir.join("shoal").is_dir().then_some(dir)
+}
+
+/// Reap an agent once its run is over (it leaves when its join ends); its stderr if it failed.
+fn finish_agent(mut child: Child) -> String {
+    let until = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(s)) => break Some(s),
+            Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(10)),
+            _ => {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+        }
+    };
+    let mut err = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        use std::io::Read as _;
+        let _ = e.read_to_string(&mut err);
+    }
+    match status {
+        Some(s) if s.success() => String::new(),
+        _ => err.lines().last().unwrap_or("no output").to_string(),
+    }
+}
+
+/// Whether `python3` can import iceoryx2's bindings (the Python row needs them).
+fn python_ready() -> std::result::Result<(), String> {
+    match Command::new("python3")
+        .args(["-c", "import iceoryx2"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+    {
+        Ok(s) if s.success() => Ok(()),
+        Ok(_) => Err("python3 cannot import iceoryx2 (pip install iceoryx2==0.10.0)".into()),
+        Err(e) => Err(format!("no python3: {e}")),
+    }
 }
 
 pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
@@ -127,16 +254,38 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
     }
     let plan = crate::plan::build(&sc);
     let mut tmp = TempRuns::new("taps")?;
-    let mut runs: [Vec<Once>; 2] = [Vec::new(), Vec::new()];
+    let mut notes = Vec::new();
+    let python = match &opts.python_agent {
+        None => None,
+        Some(script) if !script.is_file() => {
+            notes.push(format!(
+                "no `USV 2 in Python` row: {} is not a file",
+                script.display()
+            ));
+            None
+        }
+        Some(script) => match python_ready() {
+            Ok(()) => Some(script.clone()),
+            Err(e) => {
+                notes.push(format!("no `USV 2 in Python` row: {e}"));
+                None
+            }
+        },
+    };
+    let mut rows = vec![Row::None, Row::Taps, Row::Joined];
+    if python.is_some() {
+        rows.push(Row::Python);
+    }
+    let mut runs: Vec<Vec<Once>> = rows.iter().map(|_| Vec::new()).collect();
     for r in 0..repeats {
-        for (i, tapped) in [false, true].into_iter().enumerate() {
+        for (i, &row) in rows.iter().enumerate() {
             stop.check()?;
-            let once = run_once(&plan, tapped, &mut tmp, stop)?;
+            let once = run_once(&plan, row, python.as_deref(), &mut tmp, stop)?;
             if opts.progress {
                 eprintln!(
-                    "[{}/{repeats}] {:<6} {:>9.0} ticks/s",
+                    "[{}/{repeats}] {:<16} {:>9.0} ticks/s",
                     r + 1,
-                    if tapped { "2 taps" } else { "none" },
+                    row.label(),
                     once.ticks_per_s
                 );
             }
@@ -149,7 +298,15 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
         .unwrap_or_default();
     let none_median = median(&runs[0].iter().map(|o| o.ticks_per_s).collect::<Vec<_>>());
     let mut results = Vec::new();
-    for (i, label) in ["none", "2 taps"].into_iter().enumerate() {
+    for (i, row) in rows.iter().enumerate() {
+        // The Python agent is another controller: its runs agree with each other.
+        let reference = match row {
+            Row::Python => runs[i]
+                .first()
+                .map(|o| o.digest.clone())
+                .unwrap_or_default(),
+            _ => reference.clone(),
+        };
         let tps: Vec<f64> = runs[i].iter().map(|o| o.ticks_per_s).collect();
         let m = median(&tps);
         let run_ids: Vec<String> = runs[i].iter().map(|o| o.run_id.clone()).collect();
@@ -158,7 +315,7 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
             bail!("runs left /dev/shm entries: {left:?}");
         }
         results.push(TapsResult {
-            taps: label.to_string(),
+            taps: row.label().to_string(),
             ticks: plan.ticks,
             repeats,
             ticks_per_s: m,
@@ -178,9 +335,11 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
         scenario: plan.name.clone(),
         ticks: plan.ticks,
         dt_s: plan.dt,
-        method: "paper scenario, process engine, --pace max; runs alternate without a tap and \
+        method: "paper scenario, process engine, --pace max; runs alternate without a tap, \
                  with two taps on records (one reading every message, one attached and never \
-                 reading); ticks/s = ticks / tick-loop wall time, median over repeats"
+                 reading), with USV 2 driven by `shoal agent --join` and by the Python \
+                 pd_follower example; ticks/s = ticks / tick-loop wall time, median over \
+                 repeats"
             .into(),
         elapsed_s: started.elapsed().as_secs_f64(),
     };
@@ -188,21 +347,39 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
     doc.checks = checks;
     doc.notes
         .push("a measurement on a shared machine: the checks are reported, never asserted".into());
+    doc.notes.extend(notes);
     Ok(doc)
 }
 
 fn checks(rs: &[TapsResult]) -> Vec<Check> {
     let mut out = Vec::new();
-    for r in rs.iter().filter(|r| r.taps != "none") {
-        out.extend(attached_checks(
-            "ticks/s with 2 taps / without",
-            "trace with 2 taps = without (share)",
-            r.ratio_to_none,
-            r.ticks_per_s,
-            r.repeats,
-            r.same_trace,
-            &r.trace_digest,
-        ));
+    for r in rs {
+        let same = if r.same_trace { 1.0 } else { 0.0 };
+        let digest = format!("digest {}", &r.trace_digest[..r.trace_digest.len().min(16)]);
+        match r.taps.as_str() {
+            "2 taps" => out.extend(attached_checks(
+                "ticks/s with 2 taps / without",
+                "trace with 2 taps = without (share)",
+                r.ratio_to_none,
+                r.ticks_per_s,
+                r.repeats,
+                r.same_trace,
+                &r.trace_digest,
+            )),
+            "USV 2 joined" => out.push(Check::at_least(
+                "trace with USV 2 joined = all internal (share)",
+                same,
+                1.0,
+                digest,
+            )),
+            "USV 2 in Python" => out.push(Check::at_least(
+                "Python agent: the same trace in every repeat (share)",
+                same,
+                1.0,
+                digest,
+            )),
+            _ => {}
+        }
     }
     out
 }
@@ -214,20 +391,21 @@ impl TapsReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "shoal bench taps: {} ({} ticks, process engine, --pace max), two taps on records \
-             (one reading, one stopped) against none, median of {}",
+            "shoal bench taps: {} ({} ticks, process engine, --pace max): two taps on records \
+             (one reading, one stopped), USV 2 driven from outside (shoal agent --join, Python), \
+             against none; median of {}",
             self.settings.scenario, self.settings.ticks, self.settings.repeats
         );
         let _ = writeln!(s, "{}", self.hardware.summary());
         let _ = writeln!(
             s,
-            "{:<8} {:>12} {:>8} {:>14} {:>12} {:>6}",
-            "taps", "ticks/s", "ratio", "tap messages", "tap missed", "trace"
+            "{:<16} {:>12} {:>8} {:>14} {:>12} {:>6}",
+            "row", "ticks/s", "ratio", "tap messages", "tap missed", "trace"
         );
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{:<8} {:>12.0} {:>8.3} {:>14} {:>12} {:>6}",
+                "{:<16} {:>12.0} {:>8.3} {:>14} {:>12} {:>6}",
                 r.taps,
                 r.ticks_per_s,
                 r.ratio_to_none,
