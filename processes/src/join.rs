@@ -9,7 +9,7 @@ use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
-use iceoryx2::prelude::Node;
+use iceoryx2::prelude::{Node, PortFactory};
 use shoal_agents::AgentSpec;
 use shoal_engine::RunPlan;
 use shoal_protocol::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
@@ -312,6 +312,17 @@ pub(crate) fn join(
             Err(e) => return Err(IpcError::new("join", e).into()),
         }
     };
+    // A request sent before the server exists reaches nobody: the service is created a moment
+    // before the orchestrator's server, and a joiner started with the run can fall in between.
+    while service.dynamic_config().number_of_servers() == 0 {
+        if Instant::now() >= until {
+            return Err(JoinError::NoAnswer(format!(
+                "the run has no join server after {:.0} s",
+                patience.as_secs_f64()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let client = service
         .client_builder()
         .create()

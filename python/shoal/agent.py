@@ -348,6 +348,15 @@ class Agent:
                 f"run {run.run_id} takes no external agents (no join service: start it with "
                 f"`shoal run --external NAME`): {e!r}"
             ) from e
+        # A request sent before the orchestrator's server exists reaches nobody: the service is
+        # created a moment before the server, and an agent started with the run can fall in
+        # between.
+        until = time.monotonic() + JOIN_TIMEOUT_S
+        while service.dynamic_config.number_of_servers == 0:
+            if time.monotonic() > until:
+                raise ShoalError(f"run {run.run_id} has no join server after "
+                                 f"{JOIN_TIMEOUT_S:.0f} s", 3)
+            time.sleep(0.005)
         client = ports.keep(service.client_builder().create())
         if isinstance(vehicle, int):
             request = p.JoinRequest.new(os.getpid(), vehicle_id=vehicle)
