@@ -514,6 +514,10 @@ fn external_agents(
                 .to_string(),
         );
     }
+    if !ids.is_empty() {
+        shoal_processes::check_externals(&crate::plan::build(sc), &ids)
+            .map_err(|e| e.to_string())?;
+    }
     let secs = |flag: &str, s: f64| {
         if s.is_finite() && s > 0.0 {
             Ok(std::time::Duration::from_secs_f64(s))

@@ -27,5 +27,5 @@ mod tests;
 
 pub use supervisor::{
     DEFAULT_JOIN_TIMEOUT, DEFAULT_TICK_TIMEOUT, ExternalAgents, FaultIntake, Pace, ProcessError,
-    ProcessOptions, ProcessOutcome, run,
+    ProcessOptions, ProcessOutcome, check_externals, run,
 };

@@ -265,6 +265,24 @@ fn external_agents_are_refused_where_they_cannot_work() {
         "{}",
         shoal_tests::describe(&out)
     );
+    let swarm8 = shoal_tests::repo_path("scenarios/swarm8-consensus-circle.toml");
+    let out = shoal(
+        &[
+            "run",
+            swarm8.to_str().expect("utf-8"),
+            "--external",
+            "AUV 7",
+        ],
+        Duration::from_secs(30),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains(
+            "AUV 7 is driven from outside, but fault #2 (agent_crash) crashes or restarts its agent"
+        ),
+        "{}",
+        shoal_tests::describe(&out)
+    );
     let out = shoal(
         &["agent", "--join", "00000000", "--vehicle", "USV 2"],
         Duration::from_secs(30),

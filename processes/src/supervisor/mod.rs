@@ -637,8 +637,8 @@ pub fn run(
 }
 
 /// Refuse what an external vehicle cannot do: the run cannot crash or restart an agent it did
-/// not start.
-fn check_externals(plan: &RunPlan, ids: &[u32]) -> Result<(), ProcessError> {
+/// not start. `shoal run` checks it before it creates anything; the engine checks again.
+pub fn check_externals(plan: &RunPlan, ids: &[u32]) -> Result<(), ProcessError> {
     for &id in ids {
         let Some(m) = plan
             .roster
