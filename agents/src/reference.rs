@@ -85,13 +85,12 @@ impl LeaderState {
     }
 }
 
-/// Position and its first three time derivatives of a planar path at one instant.
+/// Position and its first two time derivatives of a planar path at one instant.
 #[derive(Debug, Clone, Copy)]
 struct Planar {
     p: [f64; 2],
     v: [f64; 2],
     a: [f64; 2],
-    j: [f64; 2],
 }
 
 /// The reference, ready to evaluate at any t (precomputed legs for waypoints).
@@ -173,9 +172,10 @@ impl LeaderReference {
                     ],
                     v: [speed_mps, amplitude_m * w * c],
                     a: [0.0, -amplitude_m * w * w * s],
-                    j: [0.0, -amplitude_m * w * w * w * c],
                 };
-                let (psi, psi_dot, psi_ddot) = tangent_heading(&pl);
+                // The jerk is needed only here: ψ̈ of a heading taken from the path's tangent.
+                let jerk = [0.0, -amplitude_m * w * w * w * c];
+                let (psi, psi_dot, psi_ddot) = tangent_heading(&pl, jerk);
                 (pl, psi, psi_dot, psi_ddot)
             }
             LeaderPath::Line {
@@ -191,7 +191,6 @@ impl LeaderReference {
                     ],
                     v: [speed_mps * c, speed_mps * s],
                     a: [0.0; 2],
-                    j: [0.0; 2],
                 };
                 (pl, heading_rad, 0.0, 0.0)
             }
@@ -211,7 +210,6 @@ impl LeaderReference {
                     ],
                     v: [-speed_mps * s, speed_mps * c],
                     a: [-speed_mps * w * c, -speed_mps * w * s],
-                    j: [speed_mps * w * w * s, -speed_mps * w * w * c],
                 };
                 // Unwrapped by construction: the tangent of a circle traversed with growing polar
                 // angle points π/2 ahead of the radius.
@@ -237,7 +235,6 @@ impl LeaderReference {
                     p,
                     v: [0.0; 2],
                     a: [0.0; 2],
-                    j: [0.0; 2],
                 },
                 psi,
                 0.0,
@@ -272,7 +269,6 @@ fn leg_state(leg: &Leg, s: f64, speed: f64) -> (Planar, f64, f64, f64) {
                 p: [start[0] + s * cs, start[1] + s * sn],
                 v: [speed * cs, speed * sn],
                 a: [0.0; 2],
-                j: [0.0; 2],
             };
             (pl, heading, 0.0, 0.0)
         }
@@ -293,20 +289,17 @@ fn leg_state(leg: &Leg, s: f64, speed: f64) -> (Planar, f64, f64, f64) {
             ];
             let v = [speed * cs, speed * sn];
             let a = [-speed * psi_dot * sn, speed * psi_dot * cs];
-            let j = [
-                -speed * psi_dot * psi_dot * cs,
-                -speed * psi_dot * psi_dot * sn,
-            ];
-            (Planar { p, v, a, j }, psi, psi_dot, 0.0)
+            (Planar { p, v, a }, psi, psi_dot, 0.0)
         }
     }
 }
 
-/// ψ = atan2(ẏ, ẋ) and its two derivatives for a path with ẋ > 0 (atan2 stays continuous there).
-fn tangent_heading(pl: &Planar) -> (f64, f64, f64) {
+/// ψ = atan2(ẏ, ẋ) and its two derivatives for a path with ẋ > 0 (atan2 stays continuous
+/// there); `jerk` is the path's third derivative.
+fn tangent_heading(pl: &Planar, jerk: [f64; 2]) -> (f64, f64, f64) {
     let [xd, yd] = pl.v;
     let [xdd, ydd] = pl.a;
-    let [xddd, yddd] = pl.j;
+    let [xddd, yddd] = jerk;
     let num = xd * ydd - yd * xdd;
     let den = xd * xd + yd * yd;
     let psi_dot = num / den;
