@@ -281,12 +281,28 @@ pub(crate) struct Joined {
     pub(crate) spec: AgentSpec,
     pending: PendingResponse<Svc, JoinRequest, (), JoinReply, ()>,
     _client: Client<Svc, JoinRequest, (), JoinReply, ()>,
+    /// When the orchestrator's process was last looked for, and whether it was gone.
+    last_look: std::cell::Cell<(Instant, bool)>,
 }
 
+/// How often [`Joined::ended`] looks for the orchestrator's process: a read of /proc costs
+/// microseconds, and the agent asks before every block of a wait.
+const LOOK_EVERY: Duration = Duration::from_millis(100);
+
 impl Joined {
-    /// Whether the orchestrator has ended the join (the run is over, or it is gone).
+    /// Whether the orchestrator has ended the join (the run is over), or is gone: a SIGKILLed
+    /// orchestrator leaves the join looking connected, so its pid is looked for too.
     pub(crate) fn ended(&self) -> bool {
-        !self.pending.is_connected() || !crate::registry::pid_alive(self.reply.orchestrator_pid)
+        if !self.pending.is_connected() {
+            return true;
+        }
+        let (at, gone) = self.last_look.get();
+        if at.elapsed() < LOOK_EVERY {
+            return gone;
+        }
+        let gone = !crate::registry::pid_alive(self.reply.orchestrator_pid);
+        self.last_look.set((Instant::now(), gone));
+        gone
     }
 }
 
@@ -349,6 +365,7 @@ pub(crate) fn join(
                 spec,
                 pending,
                 _client: client,
+                last_look: std::cell::Cell::new((Instant::now(), false)),
             });
         }
         if !connected || Instant::now() >= until {

@@ -146,7 +146,10 @@ pub fn join_main(run_id: &str, vehicle: &str, version: u32) -> u8 {
     let args = agent_args(&joined, WaitStrategy::LOCKSTEP, None);
     match run_agent(&node, args, &|| joined.ended()) {
         Ok(()) => 0,
-        Err(_) if joined.ended() => 3,
+        Err(_) if joined.ended() => {
+            eprintln!("error: {vehicle}: run {run_id} ended before this agent's last tick");
+            3
+        }
         Err(e) => {
             eprintln!("error: {vehicle}: {e}");
             3
