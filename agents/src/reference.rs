@@ -457,6 +457,45 @@ mod tests {
     }
 
     #[test]
+    fn a_two_point_path_is_one_straight_leg_and_a_fillet_pulls_towards_its_centre() {
+        // Two points: one leg east at 2 m/s, then station at its end.
+        let r = LeaderReference::new(LeaderPath::Waypoints {
+            points_ned_m: vec![[0.0, 0.0], [0.0, 100.0]],
+            speed_mps: 2.0,
+            turn_radius_m: 10.0,
+        });
+        let at = r.state(5.0);
+        assert!(
+            at.eta[0].abs() < 1e-12 && (at.eta[1] - 10.0).abs() < 1e-12,
+            "{:?}",
+            at.eta
+        );
+        assert!((at.eta_dot[1] - 2.0).abs() < 1e-12, "{:?}", at.eta_dot);
+        // North 100 m, then a left turn to west: the fillet of R = 10 runs from (90, 0) to
+        // (100, −10) around (90, −10). Half-way along it (45 s to reach it, R·π/4 / V more) the
+        // acceleration is V²/R = 0.4 m/s², pointing at the centre.
+        let r = LeaderReference::new(LeaderPath::Waypoints {
+            points_ned_m: vec![[0.0, 0.0], [100.0, 0.0], [100.0, -100.0]],
+            speed_mps: 2.0,
+            turn_radius_m: 10.0,
+        });
+        let at = r.state(45.0 + 10.0 * FRAC_PI_2 / 2.0 / 2.0);
+        let to_centre = [90.0 - at.eta[0], -10.0 - at.eta[1]];
+        assert!(
+            (to_centre[0].hypot(to_centre[1]) - 10.0).abs() < 1e-9,
+            "{:?}",
+            at.eta
+        );
+        let a = [at.eta_ddot[0], at.eta_ddot[1]];
+        assert!((a[0].hypot(a[1]) - 0.4).abs() < 1e-9, "{a:?}");
+        assert!(
+            (a[0] * to_centre[0] + a[1] * to_centre[1] - 0.4 * 10.0).abs() < 1e-9,
+            "{a:?}"
+        );
+        finite_diff_check(&r, 0.05, 80.0);
+    }
+
+    #[test]
     fn circle_starts_at_origin_heading_north_and_heading_is_unwrapped() {
         let r = LeaderReference::new(LeaderPath::Circle {
             center_ned_m: [0.0, 50.0],
