@@ -205,9 +205,12 @@ impl JoinDesk {
                 let seat = &self.seats[i];
                 reply_for(plan, seat.id, seat.start_tick, self.tick_timeout).map(|r| (i, r))
             });
+            // A joiner that left before its answer must not fail the run: its seat stays free.
             match answer {
                 Ok((i, reply)) => {
-                    send(&request, &reply)?;
+                    if send(&request, &reply).is_err() {
+                        continue;
+                    }
                     self.seats[i].taken_by = Some(req.pid);
                     verdicts.push(Verdict::Accepted {
                         id: self.seats[i].id,
@@ -217,7 +220,7 @@ impl JoinDesk {
                 }
                 Err(message) => {
                     let reply = Box::new(JoinReply::refused(std::process::id(), &message));
-                    send(&request, &reply)?;
+                    let _ = send(&request, &reply);
                     verdicts.push(Verdict::Refused {
                         pid: req.pid,
                         message,
