@@ -55,6 +55,21 @@ fn wait_for_tick(run_id: &str, tick: u64) {
     );
 }
 
+/// `shoal run --no-report --quiet --out DIR --external VEHICLE ARGS…` (the paper scenario) in the
+/// background.
+fn external_run(dir: &Path, vehicle: &str, args: &[&str]) -> Background {
+    let common = [
+        "run",
+        "--no-report",
+        "--quiet",
+        "--out",
+        dir.to_str().expect("utf-8"),
+        "--external",
+        vehicle,
+    ];
+    Background::start(&[&common[..], args].concat())
+}
+
 #[test]
 fn usv_2_driven_by_shoal_agent_join_gives_the_internal_runs_digests_and_events() {
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -66,13 +81,7 @@ fn usv_2_driven_by_shoal_agent_join_gives_the_internal_runs_digests_and_events()
     );
     assert!(out.status.success(), "{}", shoal_tests::describe(&out));
 
-    let run = Background::start(
-        &[
-            &common[..],
-            &[outside.to_str().expect("utf-8"), "--external", "USV 2"],
-        ]
-        .concat(),
-    );
+    let run = external_run(&outside, "USV 2", &["--duration", "20"]);
     let attach = run.next_line(Duration::from_secs(10)).unwrap_or_default();
     let expected = format!("shoal agent --join {} --vehicle \"USV 2\"", run.run_id);
     assert!(attach.contains(&expected), "attach line: {attach}");
@@ -116,19 +125,11 @@ fn usv_2_driven_by_shoal_agent_join_gives_the_internal_runs_digests_and_events()
 #[test]
 fn nobody_joining_ends_the_start_up_with_exit_3_after_the_join_timeout() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let run = Background::start(&[
-        "run",
-        "--duration",
-        "5",
-        "--no-report",
-        "--quiet",
-        "--external",
+    let run = external_run(
+        &tmp.path().join("r"),
         "AUV 4",
-        "--join-timeout",
-        "2",
-        "--out",
-        tmp.path().join("r").to_str().expect("utf-8"),
-    ]);
+        &["--duration", "5", "--join-timeout", "2"],
+    );
     let started = std::time::Instant::now();
     let (code, err, _) = run.wait(Duration::from_secs(60));
     assert_eq!(code, Some(3), "{err}");
@@ -145,19 +146,11 @@ fn nobody_joining_ends_the_start_up_with_exit_3_after_the_join_timeout() {
 #[test]
 fn an_external_agent_killed_mid_run_ends_the_run_with_exit_3_naming_it() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let run = Background::start(&[
-        "run",
-        "--duration",
-        "60",
-        "--pace",
-        "5x",
-        "--no-report",
-        "--quiet",
-        "--external",
+    let run = external_run(
+        &tmp.path().join("r"),
         "USV 2",
-        "--out",
-        tmp.path().join("r").to_str().expect("utf-8"),
-    ]);
+        &["--duration", "60", "--pace", "5x"],
+    );
     let agent = join(&run.run_id, "USV 2", &[]);
     wait_for_tick(&run.run_id, 200);
     send_signal(agent.id(), "KILL");
@@ -175,21 +168,18 @@ fn an_external_agent_killed_mid_run_ends_the_run_with_exit_3_naming_it() {
 #[test]
 fn an_external_agent_that_stops_answering_is_declared_gone_after_its_tick_timeout() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let run = Background::start(&[
-        "run",
-        "--duration",
-        "60",
-        "--pace",
-        "5x",
-        "--no-report",
-        "--quiet",
-        "--external",
+    let run = external_run(
+        &tmp.path().join("r"),
         "AUV 3",
-        "--external-timeout",
-        "2",
-        "--out",
-        tmp.path().join("r").to_str().expect("utf-8"),
-    ]);
+        &[
+            "--duration",
+            "60",
+            "--pace",
+            "5x",
+            "--external-timeout",
+            "2",
+        ],
+    );
     let agent = join(&run.run_id, "AUV 3", &[]);
     wait_for_tick(&run.run_id, 200);
     send_signal(agent.id(), "STOP");
@@ -211,17 +201,7 @@ fn an_external_agent_that_stops_answering_is_declared_gone_after_its_tick_timeou
 fn a_join_in_another_protocol_version_or_for_a_vehicle_not_external_is_refused_on_both_sides() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let dir = tmp.path().join("r");
-    let run = Background::start(&[
-        "run",
-        "--duration",
-        "5",
-        "--no-report",
-        "--quiet",
-        "--external",
-        "USV 2",
-        "--out",
-        dir.to_str().expect("utf-8"),
-    ]);
+    let run = external_run(&dir, "USV 2", &["--duration", "5"]);
     let (code, err) = stderr_of(join(&run.run_id, "USV 2", &["--protocol-version", "2"]));
     assert_eq!(code, Some(2), "{err}");
     assert!(
