@@ -53,3 +53,28 @@ impl LeaderAgent {
         Some(sample)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference::LeaderPath;
+
+    #[test]
+    fn the_leader_broadcasts_every_period_with_the_next_sequence_number() {
+        let path = LeaderPath::Line {
+            speed_mps: 2.0,
+            heading_rad: 0.0,
+            start_ned_m: [0.0; 3],
+        };
+        let mut leader = LeaderAgent::new(LeaderReference::new(path), 0.01, 3);
+        let sent: Vec<(u64, u64, f64)> = (0..10)
+            .filter_map(|k| leader.step(k).map(|s| (k, s.seq, s.eta[0])))
+            .collect();
+        // k = 0, 3, 6, 9 at 2 m/s: x = 0, 0.06, 0.12, 0.18 m.
+        let ks: Vec<(u64, u64)> = sent.iter().map(|(k, q, _)| (*k, *q)).collect();
+        assert_eq!(ks, [(0, 0), (3, 1), (6, 2), (9, 3)]);
+        for (k, _, x) in sent {
+            assert!((x - 2.0 * k as f64 * 0.01).abs() < 1e-12, "k {k}: x {x}");
+        }
+    }
+}

@@ -495,6 +495,85 @@ mod tests {
         finite_diff_check(&r, 0.05, 80.0);
     }
 
+    /// Samples the path every 10 ms over [0, t_end]: the largest step between samples and the
+    /// largest gap between the speed along the path and `speed`.
+    fn walk(r: &LeaderReference, speed: f64, t_end: f64) -> (f64, f64) {
+        let (mut step, mut speed_gap) = (0.0f64, 0.0f64);
+        let mut prev = r.state(0.0);
+        let mut t = 0.0;
+        while t < t_end {
+            t += 0.01;
+            let s = r.state(t);
+            step = step.max((s.eta[0] - prev.eta[0]).hypot(s.eta[1] - prev.eta[1]));
+            speed_gap = speed_gap.max((s.eta_dot[0].hypot(s.eta_dot[1]) - speed).abs());
+            prev = s;
+        }
+        (step, speed_gap)
+    }
+
+    #[test]
+    fn short_legs_shrink_each_fillet_to_what_its_legs_leave_and_the_path_stays_continuous() {
+        // Right-angle corners (tan of the half turn = 1) on legs of 4, 10, 10, 3 and 16 m, a
+        // 100 m turn radius asked for: each fillet's tangent length is what its legs leave,
+        // a first or last leg wholly, an inner leg half. Radii 4, 5, 1.5 and 1.5 m.
+        let pts = vec![
+            [0.0, 0.0],
+            [4.0, 0.0],
+            [4.0, 10.0],
+            [14.0, 10.0],
+            [14.0, 13.0],
+            [30.0, 13.0],
+        ];
+        let r = LeaderReference::new(LeaderPath::Waypoints {
+            points_ned_m: pts,
+            speed_mps: 1.0,
+            turn_radius_m: 100.0,
+        });
+        // The first fillet starts at t = 0 (its tangent takes the whole first leg); half-way
+        // round it, after R·π/4 = π s, the acceleration is V²/R = 1/4.
+        let a = r.state(std::f64::consts::PI).eta_ddot;
+        assert!((a[0].hypot(a[1]) - 0.25).abs() < 1e-9, "{a:?}");
+        // Path length: 43 m of polyline less (2 − π/2)·R at each fillet.
+        let length = 43.0 - (2.0 - FRAC_PI_2) * (4.0 + 5.0 + 1.5 + 1.5);
+        let (step, speed_gap) = walk(&r, 1.0, length - 0.01);
+        assert!(step <= 0.01 + 1e-9, "a jump of {step} m");
+        assert!(speed_gap < 1e-9, "speed off by {speed_gap}");
+        let end = r.state(length + 1.0);
+        assert!(
+            (end.eta[0] - 30.0).abs() < 1e-9 && (end.eta[1] - 13.0).abs() < 1e-9,
+            "{:?}",
+            end.eta
+        );
+        finite_diff_check(&r, 0.05, length - 0.5);
+    }
+
+    #[test]
+    fn a_waypoint_on_a_straight_line_adds_no_fillet() {
+        let r = LeaderReference::new(LeaderPath::Waypoints {
+            points_ned_m: vec![[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [20.0, 10.0]],
+            speed_mps: 2.0,
+            turn_radius_m: 3.0,
+        });
+        // Straight through (10, 0) at 2 m/s: at 5 s exactly there, heading 0, no acceleration.
+        let at = r.state(5.0);
+        assert!(
+            (at.eta[0] - 10.0).abs() < 1e-12 && at.eta[1].abs() < 1e-12,
+            "{:?}",
+            at.eta
+        );
+        assert!(
+            at.eta_ddot.iter().all(|a| a.abs() < 1e-12),
+            "{:?}",
+            at.eta_ddot
+        );
+        let length = 30.0 - (2.0 - FRAC_PI_2) * 3.0;
+        let (step, speed_gap) = walk(&r, 2.0, length / 2.0 - 0.01);
+        assert!(
+            step <= 0.02 + 1e-9 && speed_gap < 1e-9,
+            "{step} {speed_gap}"
+        );
+    }
+
     #[test]
     fn circle_starts_at_origin_heading_north_and_heading_is_unwrapped() {
         let r = LeaderReference::new(LeaderPath::Circle {

@@ -491,6 +491,120 @@ mod tests {
     }
 
     #[test]
+    fn the_first_entry_of_every_code_table_crosses_too() {
+        // The other round trip uses the second entry of each table (consensus, reconstructed,
+        // no crab, nominal feed-forward); a code written as 1 for everything would pass it.
+        let AgentSpec::Follower(mut cfg) = follower(
+            VehicleKind::Usv,
+            TriggerRule::Static { threshold: 1.0 },
+            None,
+        ) else {
+            unreachable!("follower() builds a follower")
+        };
+        cfg.reference = ReferenceMode::Leader;
+        cfg.consensus = ConsensusForm::DelayRobust;
+        cfg.crab = CrabMode::Ilos;
+        cfg.feedforward = Feedforward::None;
+        let spec = AgentSpec::Follower(cfg);
+        assert_eq!(round_trip(&spec, 3), spec);
+    }
+
+    #[test]
+    fn every_agent_names_its_node() {
+        assert_eq!(
+            follower(
+                VehicleKind::Auv,
+                TriggerRule::Static { threshold: 1.0 },
+                None
+            )
+            .id(),
+            3
+        );
+        let open = AgentSpec::OpenLoop {
+            id: 7,
+            schedule: vec![],
+        };
+        assert_eq!(open.id(), 7);
+        let leader = AgentSpec::Leader {
+            path: LeaderPath::Line {
+                speed_mps: 1.0,
+                heading_rad: 0.0,
+                start_ned_m: [0.0; 3],
+            },
+            dt: 0.01,
+            period_ticks: 1,
+        };
+        assert_eq!(leader.id(), 0);
+    }
+
+    #[test]
+    fn a_reply_holds_exactly_its_capacity_and_refuses_one_more() {
+        let mut reply = Box::new(JoinReply::EMPTY);
+        reply.dof = 3;
+        let full = AgentSpec::OpenLoop {
+            id: 4,
+            schedule: vec![(5, [1.0; 6]); MAX_JOIN_STEPS],
+        };
+        full.write_join(&mut reply).expect("a full schedule fits");
+        assert_eq!(AgentSpec::from_join(&reply).expect("decodes"), full);
+        reply.schedule_len = MAX_JOIN_STEPS as u32 + 1;
+        assert!(matches!(
+            AgentSpec::from_join(&reply),
+            Err(JoinSpecError::TooMany {
+                what: "tau_schedule",
+                ..
+            })
+        ));
+
+        let AgentSpec::Follower(mut cfg) = follower(
+            VehicleKind::Usv,
+            TriggerRule::Static { threshold: 1.0 },
+            None,
+        ) else {
+            unreachable!("follower() builds a follower")
+        };
+        cfg.offsets = (0..MAX_JOIN_OFFSETS as u32)
+            .map(|i| (i, [i as f64, 0.0, 0.0]))
+            .collect();
+        let spec = AgentSpec::Follower(cfg.clone());
+        assert_eq!(round_trip(&spec, 3), spec, "512 offsets fit");
+        reply.agent_kind = AGENT_DAFTC;
+        spec.write_join(&mut reply).expect("fits");
+        reply.offsets_len = MAX_JOIN_OFFSETS as u32 + 1;
+        assert!(matches!(
+            AgentSpec::from_join(&reply),
+            Err(JoinSpecError::TooMany {
+                what: "formation offsets",
+                ..
+            })
+        ));
+        cfg.offsets.push((9999, [0.0; 3]));
+        assert!(matches!(
+            AgentSpec::Follower(cfg).write_join(&mut reply),
+            Err(JoinSpecError::TooMany {
+                max: MAX_JOIN_OFFSETS,
+                ..
+            })
+        ));
+
+        let most = LeaderPath::Waypoints {
+            points_ned_m: (0..MAX_JOIN_POINTS).map(|i| [i as f64, 1.0]).collect(),
+            speed_mps: 1.0,
+            turn_radius_m: 0.5,
+        };
+        let w = most.to_wire();
+        assert_eq!(w.kind, PATH_WAYPOINTS, "64 points are carried");
+        assert_eq!(LeaderPath::from_wire(&w), Some(most));
+        let mut lying = w;
+        lying.points_len = MAX_JOIN_POINTS as u32 + 1;
+        assert_eq!(
+            LeaderPath::from_wire(&lying),
+            None,
+            "a length beyond the array is refused"
+        );
+    }
+
+    #[test]
     fn every_leader_path_crosses_the_join_reply_unless_it_has_too_many_points() {
         let paths = [
             LeaderPath::Sine {

@@ -626,4 +626,212 @@ mod tests {
         let shift = track.metrics(&roster()).bhat_shift.expect("shift");
         assert!((shift - 2.0).abs() < 1e-9, "{shift}");
     }
+
+    /// One hand-made tick for [`Tally`]: vehicles 1 and 2 (USVs, DAFTC) and 3 (open loop).
+    struct Tick {
+        k: u64,
+        last: bool,
+        errors: [Option<f64>; 3],
+        records: [VehicleRecord; 3],
+        events: Vec<shoal_protocol::Event>,
+    }
+
+    fn record(tau: [f64; 3], bhat0: f64, lambda0: f64) -> VehicleRecord {
+        let mut r = VehicleRecord {
+            state: shoal_protocol::VehicleState {
+                id: 0,
+                dof: 3,
+                eta: [0.0; 6],
+                nu: [0.0; 6],
+            },
+            tau: [tau[0], tau[1], tau[2], 0.0, 0.0, 0.0],
+            tau_act: [0.0; 6],
+            telemetry: shoal_protocol::AgentTelemetry::NONE,
+        };
+        r.telemetry.kind = shoal_protocol::TELEMETRY_DAFTC;
+        r.telemetry.bhat[0] = bhat0;
+        r.telemetry.lambda_hat = [lambda0, 1.0, 1.0, 0.0, 0.0, 0.0];
+        r
+    }
+
+    fn event(k: u64, kind: EventKind, node: i32, from: i32) -> shoal_protocol::Event {
+        let mut e = shoal_protocol::Event::new(k, kind);
+        e.node = node;
+        e.from = from;
+        e
+    }
+
+    #[test]
+    fn a_tally_of_hand_made_ticks_gives_the_hand_computed_figures() {
+        let member = |id: u32, role: Role, tau_max: Option<Vec<f64>>| Member {
+            id,
+            name: format!("v{id}"),
+            kind: VehicleKind::Usv,
+            role,
+            offset_ned_m: Some([0.0; 3]),
+            tau_max,
+        };
+        let roster = Roster {
+            members: vec![
+                member(0, Role::Leader, None),
+                member(1, Role::Daftc, Some(vec![10.0, 10.0, 5.0])),
+                member(2, Role::Daftc, None),
+                member(3, Role::OpenLoop, None),
+            ],
+        };
+        let fault = |index, at_s: f64, until_s: Option<f64>, action| ScheduledFault {
+            index,
+            at_s,
+            until_s,
+            start_tick: (at_s * 10.0).round() as u64,
+            end_tick: until_s.map(|u| (u * 10.0).round() as u64),
+            action,
+        };
+        let schedule = FaultSchedule {
+            faults: vec![
+                // USV 1's surge at half effectiveness over ticks 3..6.
+                fault(
+                    0,
+                    0.3,
+                    Some(0.6),
+                    FaultAction::Effectiveness {
+                        vehicle: 1,
+                        actuator: 0,
+                        value: 0.5,
+                    },
+                ),
+                fault(1, 0.5, None, FaultAction::LinkDown { from: 1, to: 2 }),
+                fault(2, 0.7, None, FaultAction::AgentCrash { vehicle: 2 }),
+            ],
+        };
+        // dt = 0.1 s, ticks 0..=9 and the final view (k = 10), metrics window [0.2, 0.5] s.
+        let mut tally = Tally::new(&roster, &schedule, [0.2, 0.5], 0.1);
+        for k in 0..=10u64 {
+            let last = k == 10;
+            let kf = k as f64;
+            let mut tau1 = [kf - 5.0, if k == 7 { -12.0 } else { 0.0 }, 0.0];
+            if k == 3 || k == 4 {
+                tau1[2] = 5.0; // at the limit: saturated
+            }
+            if last {
+                tau1 = [4.0, 0.0, 6.0]; // the final view repeats a command: no tick at the limit
+            }
+            let mut events = Vec::new();
+            if k == 0 || k == 5 {
+                events.push(event(k, EventKind::Trigger, 0, -1));
+            }
+            if [0, 3, 4, 9].contains(&k) {
+                events.push(event(k, EventKind::Trigger, 1, -1));
+            }
+            if k == 6 {
+                events.push(event(k, EventKind::Trigger, 2, -1));
+                events.push(event(k, EventKind::Loss, 2, 1));
+                events.push(event(k, EventKind::Loss, 2, 1));
+                events.push(event(k, EventKind::Loss, 1, 2));
+            }
+            if k == 1 {
+                events.push(event(k, EventKind::Trigger, 3, -1)); // open loop: not a follower's
+                events.extend((0..3).map(|_| event(k, EventKind::Delivery, 2, 1)));
+                events.push(event(k, EventKind::Topology, -1, -1));
+                events.extend((0..2).map(|_| event(k, EventKind::Redraw, -1, -1)));
+                events.push(event(k, EventKind::Violation, -1, -1));
+            }
+            let t = Tick {
+                k,
+                last,
+                // USV 1's error is k m, USV 2's 1 m; the open-loop vehicle has no slot.
+                errors: [Some(kf), Some(1.0), None],
+                records: [
+                    record(tau1, if k == 2 { -3.0 } else { 1.0 }, 1.0 - 0.01 * kf),
+                    record([0.5, 0.0, 0.0], 0.0, 1.0),
+                    record([0.0; 3], 0.0, 1.0),
+                ],
+                events,
+            };
+            let leader = shoal_agents::LeaderState {
+                eta: [0.0; 6],
+                eta_dot: [0.0; 6],
+                eta_ddot: [0.0; 6],
+            };
+            let members: Vec<Member> = roster.vehicles().cloned().collect();
+            let view = TickView {
+                k: t.k,
+                t: shoal_protocol::time::tick_time(t.k, 0.1),
+                last: t.last,
+                leader: &leader,
+                vehicles: &members,
+                records: &t.records,
+                errors: &t.errors,
+                events: &t.events,
+            };
+            tally.tick(&view).expect("a tally does no I/O");
+        }
+        let s = tally.summary(1.0);
+        assert_eq!(s.followers.len(), 2, "the open-loop vehicle is no follower");
+        let f1 = &s.followers[0];
+        // Window [0.2, 0.5] s: errors 2, 3, 4, 5 m.
+        assert_eq!(f1.rmse_m, Some(13.5f64.sqrt()));
+        assert_eq!(f1.mae_m, Some(3.5));
+        assert_eq!(f1.max_error_m, Some(5.0));
+        assert_eq!(f1.triggers, 4);
+        assert_eq!(f1.mean_trigger_interval_s, Some(0.25));
+        let min = f1.min_trigger_interval_s.expect("an interval");
+        assert!((min - 0.1).abs() < 1e-12, "{min}");
+        assert_eq!(f1.samples_lost, 2);
+        assert_eq!(f1.tau_peak, [5.0, 12.0, 6.0]);
+        assert_eq!(f1.bhat_peak, [3.0, 0.0, 0.0]);
+        assert_eq!(f1.lambda_hat_final, [0.9, 1.0, 1.0]);
+        assert_eq!(f1.bhat_final, [1.0, 0.0, 0.0]);
+        // Surge never at 10, sway once at −12, yaw twice at 5 (not the final view's 6).
+        assert_eq!(f1.saturated_s, Some(vec![0.0, 0.1, 0.2]));
+        assert_eq!(f1.crashed_at_s, None);
+        let f2 = &s.followers[1];
+        assert_eq!((f2.rmse_m, f2.triggers, f2.samples_lost), (Some(1.0), 1, 1));
+        assert_eq!(
+            f2.min_trigger_interval_s, None,
+            "one trigger has no interval"
+        );
+        assert_eq!(f2.saturated_s, None, "no limits");
+        assert_eq!(f2.crashed_at_s, Some(0.7));
+        let c = &s.communication;
+        assert_eq!(
+            (
+                c.follower_triggers,
+                c.leader_samples_sent,
+                c.deliveries,
+                c.lost
+            ),
+            (5, 2, 3, 3)
+        );
+        assert_eq!(
+            (
+                c.topology_switches,
+                c.topology_redraws,
+                c.assumption1_violations
+            ),
+            (1, 2, 1)
+        );
+        // Two followers sampling at 10 Hz for 1 s would send 20; they sent 5.
+        assert_eq!(c.periodic_baseline, 20);
+        assert_eq!(c.reduction, Some(0.75));
+        // The effectiveness fault: λ̂ at its last active tick (5); b̂ over [at − 10 s, at) is
+        // ticks 0–2 (1, 1, −3: mean −1/3) and over the active window's last 10 s, cut at its
+        // start, ticks 3–5 (mean 1): a shift of 4/3.
+        let eff = &s.faults[0];
+        let lambda = eff.lambda_hat_after.expect("λ̂");
+        assert!((lambda - 0.95).abs() < 1e-12, "{lambda}");
+        let shift = eff.bhat_shift.expect("a shift");
+        assert!((shift - 4.0 / 3.0).abs() < 1e-12, "{shift}");
+        assert_eq!(eff.channel.as_deref(), Some("surge"));
+        assert_eq!(
+            eff.peak_error_m,
+            Some(10.0),
+            "USV 1's own error, up to the final view"
+        );
+        // The link fault is judged by the worst follower's error from 0.5 s on.
+        let link = &s.faults[1];
+        assert_eq!((link.target, link.link.as_deref()), (None, Some("1->2")));
+        assert_eq!(link.peak_error_m, Some(10.0));
+        assert_eq!(link.bhat_shift, None, "no actuator");
+    }
 }

@@ -32,7 +32,7 @@ use shoal_protocol::{Delivery, Event, LeaderEstimate, StateSample};
 
 use super::lockstep::{Load, LoadMeter, TempRuns, inline_once, leftover_shm, process_once};
 use super::swarm::{self, Graph, SwarmSpec, Trigger};
-use super::{BenchDoc, Check, Percentiles, median, ns_histogram};
+use super::{BenchDoc, Check, Percentiles, goals, median, ns_histogram};
 use shoal_engine::RunPlan;
 use shoal_engine::{Interrupted, Stop};
 
@@ -585,11 +585,9 @@ fn checks(rs: &[ChannelResult]) -> Vec<Check> {
             .find(|r| r.mode == mode && r.graph == graph && r.phase == phase)
     };
     if let Some(c) = find("core", "full", "staggered") {
-        // 100 agents at 10 Hz in real time is 1 000 samples/s.
-        out.push(Check::at_least(
-            "channel core, full graph: samples/s over the real-time load (1 000 samples/s)",
-            c.samples_per_s / 1000.0,
-            10.0,
+        out.push(goals::CHANNEL_100_SAMPLES.check(
+            "channel core, full graph: samples/s, what 100 followers at 2 000 ticks/s send",
+            c.samples_per_s,
             format!(
                 "{:.0} samples/s, {:.0} copies/s, {:.1} ns per copy",
                 c.samples_per_s, c.copies_per_s, c.ns_per_copy

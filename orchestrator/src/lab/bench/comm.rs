@@ -1573,6 +1573,9 @@ fn size_checks(rs: &[CommResult]) -> Vec<Check> {
                 )
             })
             .collect();
+        // The limit separates handing a buffer over from copying it: writing 1 MiB costs
+        // 40–55 µs here (the `touch` rows), 30× or more a 64 B hop of 1–1.5 µs, while a
+        // hand-over of either size is the same few cache lines; 3 leaves room for the noise.
         out.push(Check::at_most(
             "iceoryx2 zero copy: one-hop p50 at 1 MiB / at 64 B",
             big.one_hop.p50_us / small.one_hop.p50_us.max(1e-3),
@@ -1587,6 +1590,9 @@ fn size_checks(rs: &[CommResult]) -> Vec<Check> {
         ));
     }
     if let (Some(uds), Some(ice)) = (best(&untouched("uds", mib)), best(&ice_big)) {
+        // The socket copies the megabyte into the kernel and out again: two copies of
+        // 40–55 µs each against a 1–1.5 µs hand-over is 50× or more; 20 is the claim "a
+        // kernel copy costs an order of magnitude more" with room for a quick copy.
         out.push(Check::at_least(
             "uds / iceoryx2 best one-hop p50 at 1 MiB",
             uds.one_hop.p50_us / ice.one_hop.p50_us.max(1e-3),

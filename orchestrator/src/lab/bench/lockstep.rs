@@ -56,7 +56,7 @@ use shoal_processes::wait::WaitStrategy;
 use shoal_processes::{Pace, ProcessError, ProcessOptions};
 use shoal_protocol::VehicleState;
 
-use super::{BenchDoc, Check, Percentiles, affinity, median, ns_histogram, swarm};
+use super::{BenchDoc, Check, Percentiles, affinity, goals, median, ns_histogram, swarm};
 use crate::metrics::Communication;
 use crate::record::{Recorder, RecorderThread};
 use crate::scenario::Scenario;
@@ -1385,24 +1385,40 @@ fn checks(rs: &[LockstepResult]) -> Vec<Check> {
         ));
     }
     if let Some(p) = procs.iter().find(|r| r.scenario == "paper") {
-        out.push(Check::at_least(
-            "process engine, paper scenario: ticks/s above the 6 000 ticks/s a blocking-only wait reaches",
+        out.push(goals::PAPER_PROCESSES.check(
+            "process engine, paper scenario: ticks/s",
             p.ticks_per_s,
-            6000.0,
             format!(
                 "{:.0} ticks/s, {:.3}× inline ({} ticks × {})",
                 p.ticks_per_s, p.ratio_to_inline, p.ticks, p.repeats
             ),
         ));
     }
+    if let Some(i) = inl.iter().find(|r| r.scenario == "paper") {
+        out.push(goals::PAPER_INLINE.check(
+            "inline engine, paper scenario, recorder on: ticks/s",
+            i.ticks_per_s,
+            format!(
+                "{:.0} ticks/s ({} ticks × {})",
+                i.ticks_per_s, i.ticks, i.repeats
+            ),
+        ));
+    }
+    if let Some(p) = procs
+        .iter()
+        .find(|r| r.followers == 100 && r.scenario != "paper")
+    {
+        out.push(goals::FOLLOWERS_100_PROCESSES.check(
+            "process engine, 100 followers: ticks/s",
+            p.ticks_per_s,
+            format!(
+                "{:.0} ticks/s, {} processes, {:.3}× inline",
+                p.ticks_per_s, p.processes, p.ratio_to_inline
+            ),
+        ));
+    }
     out
 }
-
-/// Goal and floor of the paper mission's loaded / quiet ratio in the process engine (the project's lockstep-speed goals):
-/// beside busy loops the lockstep's every hop may wait for a scheduler slice, and the engine
-/// should keep at least this share of its quiet speed.
-const PAPER_LOADED_GOAL: f64 = 0.20;
-const PAPER_LOADED_FLOOR: f64 = 0.10;
 
 /// The checks of `--load N`.
 fn loaded_checks(rs: &[LockstepResult], settings: &LoadedSettings) -> Vec<Check> {
@@ -1454,24 +1470,14 @@ fn loaded_checks(rs: &[LockstepResult], settings: &LoadedSettings) -> Vec<Check>
         .iter()
         .find(|(r, _)| r.scenario == "paper" && r.engine == "processes")
     {
-        out.push(Check::at_least(
+        out.push(goals::PAPER_LOADED_RATIO.check(
             &format!(
-                "process engine, paper scenario: loaded / quiet ticks/s beside {n} busy loop(s) \
-                 (goal {PAPER_LOADED_GOAL:.2}, floor {PAPER_LOADED_FLOOR:.2})"
+                "process engine, paper scenario: loaded / quiet ticks/s beside {n} busy loop(s)"
             ),
             l.ratio_to_quiet,
-            PAPER_LOADED_FLOOR,
             format!(
-                "{:.0} loaded against {:.0} quiet ticks/s ({} ticks × {}); goal {PAPER_LOADED_GOAL:.2} {}",
-                l.ticks_per_s,
-                l.quiet_ticks_per_s,
-                r.ticks,
-                r.repeats,
-                if l.ratio_to_quiet >= PAPER_LOADED_GOAL {
-                    "met"
-                } else {
-                    "not met"
-                }
+                "{:.0} loaded against {:.0} quiet ticks/s ({} ticks × {})",
+                l.ticks_per_s, l.quiet_ticks_per_s, r.ticks, r.repeats,
             ),
         ));
     }

@@ -9,6 +9,7 @@ pub(crate) use shoal_processes::ipc::monotonic_ns;
 
 pub(crate) mod channel;
 pub(crate) mod comm;
+pub(crate) mod goals;
 pub(crate) mod live;
 pub(crate) mod lockstep;
 pub(crate) mod plots;
@@ -203,10 +204,9 @@ pub(crate) fn attached_checks(
     digest: &str,
 ) -> [Check; 2] {
     [
-        Check::at_least(
+        goals::ATTACHED_RATIO.check(
             speed_name,
             ratio,
-            0.9,
             format!(
                 "{ticks_per_s:.0} vs {:.0} ticks/s, median of {repeats}",
                 ticks_per_s / ratio.max(1e-12)
