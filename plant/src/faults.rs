@@ -94,13 +94,6 @@ impl Target {
             FaultQuantity::Bias => Target::Bias,
         }
     }
-
-    fn healthy(self) -> f64 {
-        match self {
-            Target::Lambda => 1.0,
-            Target::Bias | Target::Stuck => 0.0,
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -309,7 +302,9 @@ impl VehicleFaults {
                     channel,
                     Target::of(of),
                     Profile::Ramp {
-                        from: Target::of(of).healthy(),
+                        // Set by `resolve` before the fault is ever evaluated: the value
+                        // the faults before it give at its start.
+                        from: f64::NAN,
                         to: finite(value)?,
                         end_tick,
                     },
@@ -372,9 +367,8 @@ impl VehicleFaults {
                 let before = Self::evaluate(&self.faults[..i], f.start_tick, self.dt);
                 let from = match f.target {
                     Target::Lambda => before.lambda[f.channel],
-                    Target::Bias => before.bias[f.channel],
-                    // Ramps drive λ or b only (`Target::of`).
-                    Target::Stuck => Target::Stuck.healthy(),
+                    // Ramps drive λ or b only (`Target::of`), never a stuck value.
+                    Target::Bias | Target::Stuck => before.bias[f.channel],
                 };
                 self.faults[i].profile = Profile::Ramp { from, to, end_tick };
             }
@@ -597,6 +591,41 @@ mod tests {
             .collect();
         let expect: Vec<bool> = (0..20).map(|i| i % 10 < 5).collect();
         assert_eq!(on, expect);
+    }
+
+    #[test]
+    fn intermittent_switches_on_the_tick_at_its_instant_even_at_a_fine_step() {
+        // dt = 1 ms, 0.1 s period, 30 % duty: on for ticks 0–29 of each period, off from 30.
+        // The tolerance for rounding must stay far below a tick at any dt.
+        let inter = FaultAction::Intermittent {
+            vehicle: V,
+            actuator: 1,
+            of: FaultQuantity::Bias,
+            value: 2.0,
+            duty: 0.3,
+            period_s: 0.1,
+        };
+        let dt = 0.001;
+        let vf = VehicleFaults::new(V, 6, dt, &[fault(0, 0, None, inter)]).expect("valid");
+        let on: Vec<u64> = (0..200)
+            .filter(|&k| vf.state_at(k).bias[1] == 2.0)
+            .collect();
+        let expect: Vec<u64> = (0..200).filter(|k| k % 100 < 30).collect();
+        assert_eq!(on, expect);
+    }
+
+    #[test]
+    fn a_ramp_that_ends_where_it_starts_is_a_step_and_one_that_ends_before_is_refused() {
+        let ramp = FaultAction::Ramp {
+            vehicle: V,
+            actuator: 0,
+            of: FaultQuantity::Bias,
+            value: 3.0,
+        };
+        let step = build(&[fault(0, 100, Some(100), ramp)]);
+        assert_eq!(step.state_at(99).bias[0], 0.0);
+        assert_eq!(step.state_at(100).bias[0], 3.0);
+        assert!(VehicleFaults::new(V, 6, DT, &[fault(0, 100, Some(99), ramp)]).is_err());
     }
 
     #[test]

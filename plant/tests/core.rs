@@ -484,3 +484,59 @@ fn non_finite_command_is_an_error_not_a_nan_state() {
     plant.step(&commands, &mut tau_act).unwrap();
     assert_eq!(tau_act[0][0], 2.0);
 }
+
+#[test]
+fn the_actuator_range_is_lambda_times_the_limit_about_the_bias_and_a_point_when_stuck() {
+    let mut limited = usv(1);
+    limited.tau_max = Some([100.0, 50.0, 20.0, 0.0, 0.0, 0.0]);
+    let faults = vec![
+        scheduled(
+            0,
+            1.0,
+            None,
+            FaultAction::Effectiveness {
+                vehicle: 1,
+                actuator: 0,
+                value: 0.5,
+            },
+        ),
+        scheduled(
+            1,
+            1.0,
+            None,
+            FaultAction::Bias {
+                vehicle: 1,
+                actuator: 0,
+                value: 7.0,
+            },
+        ),
+        scheduled(
+            2,
+            2.0,
+            None,
+            FaultAction::Stuck {
+                vehicle: 1,
+                actuator: 2,
+                value: -3.0,
+            },
+        ),
+    ];
+    let plant = PlantCore::new(config(vec![limited, auv(3)], faults)).unwrap();
+    let healthy = plant.actuator_range(0, 0).expect("vehicle 0");
+    assert_eq!(
+        &healthy[..3],
+        &[[-100.0, 100.0], [-50.0, 50.0], [-20.0, 20.0]]
+    );
+    // From 1 s: surge 0.5·[−100, 100] + 7; from 2 s the yaw channel gives −3 whatever it is told.
+    let k2 = first_tick_at_or_after(2.0, DT);
+    let faulted = plant.actuator_range(0, k2).expect("vehicle 0");
+    assert_eq!(&faulted[..3], &[[-43.0, 57.0], [-50.0, 50.0], [-3.0, -3.0]]);
+    // No limit: the whole line.
+    let auv_range = plant.actuator_range(1, k2).expect("vehicle 1");
+    assert!(
+        auv_range
+            .iter()
+            .all(|r| *r == [f64::NEG_INFINITY, f64::INFINITY])
+    );
+    assert_eq!(plant.actuator_range(2, 0), None, "past the last vehicle");
+}
