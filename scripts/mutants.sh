@@ -1,21 +1,53 @@
 #!/usr/bin/env bash
-# Mutation testing of the control and physics code (cargo-mutants: `cargo install cargo-mutants`).
+# Mutation testing of the control, physics and metrics code (cargo-mutants: `cargo install
+# cargo-mutants`).
 #
-#   scripts/mutants.sh                      # every mutant of shoal-agents and shoal-plant
+#   scripts/mutants.sh                                   # every mutant of shoal-agents and shoal-plant
 #   scripts/mutants.sh agents/src/trigger.rs agents/src/hold.rs   # only these files
+#   scripts/mutants.sh plant/src/model.rs --sharding round-robin --shard 0/6   # a sample
+#   scripts/mutants.sh --metrics                         # the metrics code (the orchestrator's)
 #
-# Each mutant is built and tested with the tests that guard the crate: its own unit tests, its
-# integration tests (the Python reference of agents/tests/reference.rs among them) and the other
-# package's (the plant's tests drive the agents and the other way round). A timeout counts as
-# missed (cargo-mutants reports it apart; the README's figures add it to the missed). Results go
-# to mutants.out/ (outcomes.json, caught.txt, missed.txt, timeout.txt, unviable.txt).
+# Every other option is handed to cargo mutants (--shard K/N, --iterate, --output DIR, ...).
+#
+# A mutant of shoal-agents or shoal-plant is built and tested with the tests that guard both
+# crates: their unit tests and integration tests (the Python reference of agents/tests/reference.rs
+# among them; the plant's tests drive the agents' models and the other way round). The metrics
+# code (orchestrator/src/metrics.rs, orchestrator/src/record/tally.rs) is tested with the
+# orchestrator's unit tests, from a copy of target/ (its dependencies take 15 minutes to build
+# from nothing). The workspace's end-to-end tests are not in the loop: each mutant would rebuild
+# and rerun the release binary for minutes. A timeout counts as missed (cargo-mutants reports
+# it apart; the README's figures add it to the missed). The timeout is at least 60 s, so that a
+# loaded machine does not turn a slow test run into one (the Python reference alone takes 14 s).
+# Results go to mutants.out/ (outcomes.json, caught.txt, missed.txt, timeout.txt,
+# unviable.txt) unless --output says otherwise.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 files=()
-for f in "$@"; do files+=(--file "$f"); done
+passthrough=()
+metrics=0
+while (($#)); do
+    case "$1" in
+        --metrics) metrics=1 ;;
+        *.rs) files+=(--file "$1") ;;
+        --shard | --sharding | --output | -o | --jobs | -j | --timeout)
+            passthrough+=("$1" "$2")
+            shift
+            ;;
+        *) passthrough+=("$1") ;;
+    esac
+    shift
+done
+if ((metrics)); then
+    exec cargo mutants \
+        --package shoal-orchestrator --test-package shoal-orchestrator \
+        --copy-target true \
+        --file orchestrator/src/metrics.rs --file orchestrator/src/record/tally.rs \
+        --jobs "${MUTANTS_JOBS:-2}" --timeout-multiplier 3 --minimum-test-timeout 60 \
+        "${passthrough[@]}"
+fi
 exec cargo mutants \
     --package shoal-agents --package shoal-plant \
     --test-package shoal-agents --test-package shoal-plant \
     --jobs "${MUTANTS_JOBS:-2}" \
-    --timeout-multiplier 3 \
-    "${files[@]}"
+    --timeout-multiplier 3 --minimum-test-timeout 60 \
+    "${files[@]}" "${passthrough[@]}"
