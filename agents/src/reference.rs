@@ -393,6 +393,7 @@ fn waypoint_legs(points: &[[f64; 2]], turn_radius: f64) -> Vec<Leg> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     fn finite_diff_check(r: &LeaderReference, t0: f64, t1: f64) {
         let h = 1e-5;
@@ -531,7 +532,7 @@ mod tests {
         });
         // The first fillet starts at t = 0 (its tangent takes the whole first leg); half-way
         // round it, after R·π/4 = π s, the acceleration is V²/R = 1/4.
-        let a = r.state(std::f64::consts::PI).eta_ddot;
+        let a = r.state(PI).eta_ddot;
         assert!((a[0].hypot(a[1]) - 0.25).abs() < 1e-9, "{a:?}");
         // Path length: 43 m of polyline less (2 − π/2)·R at each fillet.
         let length = 43.0 - (2.0 - FRAC_PI_2) * (4.0 + 5.0 + 1.5 + 1.5);
@@ -545,6 +546,29 @@ mod tests {
             end.eta
         );
         finite_diff_check(&r, 0.05, length - 0.5);
+    }
+
+    #[test]
+    fn a_single_corner_takes_either_whole_leg_and_its_radius_follows_the_half_turn() {
+        // One 60° left turn (tan 30° = 0.577): a 100 m radius asked for, one leg 4 m and the
+        // other 20 m. A path of one corner may use the whole of both legs, so the 4 m leg
+        // takes the whole tangent: R = 4 / tan 30° = 6.93 m, whichever leg is the short one.
+        let (s60, c60) = (PI / 3.0).sin_cos();
+        let r_expected = 4.0 / (PI / 6.0).tan();
+        for (first, last) in [(20.0, 4.0), (4.0, 20.0)] {
+            let r = LeaderReference::new(LeaderPath::Waypoints {
+                points_ned_m: vec![[0.0, 0.0], [first, 0.0], [first + last * c60, last * s60]],
+                speed_mps: 1.0,
+                turn_radius_m: 100.0,
+            });
+            // Half-way round the fillet: after the first leg's straight part (its length less
+            // the 4 m tangent) and R·π/6 of arc, |a| = V²/R.
+            let a = r.state(first - 4.0 + r_expected * PI / 6.0).eta_ddot;
+            assert!(
+                (a[0].hypot(a[1]) - 1.0 / r_expected).abs() < 1e-9,
+                "legs {first}, {last}: {a:?}"
+            );
+        }
     }
 
     #[test]
