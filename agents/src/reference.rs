@@ -367,7 +367,8 @@ fn waypoint_legs(points: &[[f64; 2]], turn_radius: f64) -> Vec<Leg> {
             heading: headings[i],
             length: straight.max(0.0),
         });
-        if i + 1 < n - 1 && radius[i + 1] > 0.0 {
+        // Only a corner has a radius: the last point's and a straight-through point's stay 0.
+        if radius[i + 1] > 0.0 {
             let turn = headings[i + 1] - headings[i];
             let sign = turn.signum();
             let r = radius[i + 1];
