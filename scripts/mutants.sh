@@ -25,11 +25,16 @@ cd "$(dirname "$0")/.."
 files=()
 passthrough=()
 metrics=0
+jobs="${MUTANTS_JOBS:-2}"
 while (($#)); do
     case "$1" in
         --metrics) metrics=1 ;;
         *.rs) files+=(--file "$1") ;;
-        --shard | --sharding | --output | -o | --jobs | -j | --timeout)
+        --jobs | -j)
+            jobs="$2"
+            shift
+            ;;
+        --shard | --sharding | --output | -o | --timeout | --re | -F)
             passthrough+=("$1" "$2")
             shift
             ;;
@@ -42,12 +47,12 @@ if ((metrics)); then
         --package shoal-orchestrator --test-package shoal-orchestrator \
         --copy-target true \
         --file orchestrator/src/metrics.rs --file orchestrator/src/record/tally.rs \
-        --jobs "${MUTANTS_JOBS:-2}" --timeout-multiplier 3 --minimum-test-timeout 60 \
+        --jobs "$jobs" --timeout-multiplier 3 --minimum-test-timeout 60 \
         "${passthrough[@]}"
 fi
 exec cargo mutants \
     --package shoal-agents --package shoal-plant \
     --test-package shoal-agents --test-package shoal-plant \
-    --jobs "${MUTANTS_JOBS:-2}" \
+    --jobs "$jobs" \
     --timeout-multiplier 3 --minimum-test-timeout 60 \
     "${files[@]}" "${passthrough[@]}"
