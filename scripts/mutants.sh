@@ -13,9 +13,9 @@
 # crates: their unit tests and integration tests (the Python reference of agents/tests/reference.rs
 # among them; the plant's tests drive the agents' models and the other way round). The metrics
 # code (orchestrator/src/metrics.rs, orchestrator/src/record/tally.rs) is tested with the
-# orchestrator's unit tests of the recorder and the metrics (`record::`, `metrics::`; the
-# others parse scenarios, draw reports or run benches and never reach a tally), from a copy of
-# target/ (the orchestrator's dependencies take 15 minutes to build from nothing). The workspace's end-to-end tests are not in the loop: each mutant would rebuild
+# orchestrator's unit tests of the tally and the metrics (`record::tally`, `metrics::`; the
+# others parse scenarios, draw reports, write files or run benches and never reach a tally),
+# built unoptimised (the `mutants` profile) from a copy of target/. The workspace's end-to-end tests are not in the loop: each mutant would rebuild
 # and rerun the release binary for minutes. A timeout counts as missed (cargo-mutants reports
 # it apart; the README's figures add it to the missed). The timeout is at least 60 s, so that a
 # loaded machine does not turn a slow test run into one (the Python reference alone takes 14 s).
@@ -48,8 +48,9 @@ if ((metrics)); then
         --package shoal-orchestrator --test-package shoal-orchestrator \
         --copy-target true \
         --file orchestrator/src/metrics.rs --file orchestrator/src/record/tally.rs \
+        --profile mutants \
         --jobs "$jobs" --timeout-multiplier 3 --minimum-test-timeout 60 \
-        "${passthrough[@]}" -- -- record:: metrics::
+        "${passthrough[@]}" -- -- record::tally metrics::
 fi
 exec cargo mutants \
     --package shoal-agents --package shoal-plant \

@@ -199,7 +199,31 @@ impl ErrorStats {
 
 #[cfg(test)]
 mod tests {
-    use super::ErrorStats;
+    use super::{ErrorStats, Metrics};
+
+    #[test]
+    fn a_metrics_json_from_before_the_completeness_fields_reads_as_a_complete_run() {
+        // Written before `complete` and `t_reached_s` existed, when only finished runs wrote one.
+        let old = r#"{
+            "schema": 2, "run_id": "r", "shoal_version": "0.1.0", "git": "g",
+            "hardware": {"cpu": "c", "cores": 2, "usable_cores": 2, "kernel": "k",
+                         "virtualized": false, "hypervisor": null, "memory_gib": null},
+            "scenario": "s", "engine": "inline", "seed": 1, "dt_s": 0.01, "duration_s": 1.0,
+            "ticks": 100, "wall_s": 0.1, "startup_s": 0.0, "window_s": [0.0, 1.0],
+            "followers": [], "faults": [],
+            "communication": {"follower_triggers": 0, "leader_samples_sent": 0, "deliveries": 0,
+                              "lost": 0, "periodic_baseline": 0, "reduction": null,
+                              "topology_switches": 0, "topology_redraws": 0,
+                              "assumption1_violations": 0},
+            "trace_digest": "d"
+        }"#;
+        let m: Metrics = serde_json::from_str(old).expect("an old metrics.json parses");
+        assert!(m.complete);
+        assert_eq!(
+            (m.t_reached_s, m.stopped, m.channel_digest),
+            (0.0, None, None)
+        );
+    }
 
     #[test]
     fn error_statistics_are_the_hand_computed_ones() {

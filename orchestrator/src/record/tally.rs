@@ -583,6 +583,79 @@ mod tests {
     }
 
     #[test]
+    fn the_noise_before_a_fault_is_read_over_its_last_50_s_only() {
+        let schedule = FaultSchedule::default();
+        let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
+        // A start-up transient of 0.5 m until 240 s, 1 mm from then on, 10 mm after the fault:
+        // the transient is more than 50 s before it and is no part of the noise.
+        run(
+            &mut track,
+            |t| match t {
+                t if t < 240.0 => 0.5,
+                t if t < 300.0 => 0.001,
+                _ => 0.010,
+            },
+            |_| 0.0,
+        );
+        let m = track.metrics(&roster());
+        assert_eq!(m.noise_m, Some(0.001));
+        assert_eq!(m.response, Some(true));
+    }
+
+    #[test]
+    fn the_peers_noise_is_their_peak_over_the_50_s_after_the_fault_only() {
+        let schedule = FaultSchedule::default();
+        let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
+        // The peers are far off before the fault and again after its 50 s: 2 mm in between.
+        run(
+            &mut track,
+            |t| if t < 300.0 { 0.001 } else { 0.010 },
+            |t| {
+                if (300.0..=350.0).contains(&t) {
+                    0.002
+                } else {
+                    0.5
+                }
+            },
+        );
+        assert_eq!(track.metrics(&roster()).noise_m, Some(0.002));
+    }
+
+    #[test]
+    fn the_peak_is_read_over_50_s_and_the_recovery_must_settle_within_60() {
+        let schedule = FaultSchedule::default();
+        // 1 mm before the fault, 10 mm at 301 s, 5 mm until `back`, 1 mm after; the peers 2 mm.
+        let judged = |back: f64, late_peak: f64| {
+            let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
+            run(
+                &mut track,
+                |t| match t {
+                    t if t < 300.0 => 0.001,
+                    t if (301.0..301.01).contains(&t) => 0.010,
+                    // A larger excursion after the response window is no part of the peak.
+                    t if (355.0..356.0).contains(&t) => late_peak,
+                    t if t < back => 0.005,
+                    _ => 0.001,
+                },
+                |_| 0.002,
+            );
+            track.metrics(&roster())
+        };
+        let m = judged(348.0, 0.001);
+        assert_eq!(m.peak_error_m, Some(0.010));
+        let r = m.recovery_s.expect("settled by 358 s");
+        assert!((r - 48.0).abs() < 0.011, "{r}");
+        // Back at 365 s: its 10 s inside the noise end after 360 s, so no recovery is found.
+        assert_eq!(judged(365.0, 0.001).recovery_s, None);
+        let m = judged(348.0, 0.2);
+        assert_eq!(
+            m.peak_error_m,
+            Some(0.010),
+            "355 s is past the 50 s of the peak"
+        );
+    }
+
+    #[test]
     fn peers_leave_out_vehicles_that_another_fault_touches_in_the_window() {
         let schedule = FaultSchedule {
             faults: vec![
@@ -625,6 +698,27 @@ mod tests {
         }
         let shift = track.metrics(&roster()).bhat_shift.expect("shift");
         assert!((shift - 2.0).abs() < 1e-9, "{shift}");
+        // So is a fault that lasts longer than 50 s: [340, 350), not the last 10 s before its end.
+        let mut track = FaultTrack::new(
+            effectiveness(0, 2, 300.0, Some(390.0)),
+            &roster(),
+            &schedule,
+        );
+        for k in 0..40_000u64 {
+            let t = k as f64 * 0.01;
+            track.observe_bhat(
+                t,
+                if t < 340.0 {
+                    0.0
+                } else if t < 350.0 {
+                    3.0
+                } else {
+                    50.0
+                },
+            );
+        }
+        let shift = track.metrics(&roster()).bhat_shift.expect("shift");
+        assert!((shift - 3.0).abs() < 1e-9, "{shift}");
     }
 
     /// One hand-made tick for [`Tally`]: vehicles 1 and 2 (USVs, DAFTC) and 3 (open loop).
