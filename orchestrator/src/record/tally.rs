@@ -218,11 +218,12 @@ impl FaultTrack {
             peak_error_m: peak.map(|(_, p)| p),
             noise_m: noise,
             response,
+            // Only an actuator fault's b̂ and λ̂ are observed (`Tally::errors_and_faults`).
             bhat_shift: match (mean(self.bhat_active), mean(self.bhat_before)) {
-                (Some(a), Some(b)) if f.action.actuator().is_some() => Some(a - b),
+                (Some(a), Some(b)) => Some(a - b),
                 _ => None,
             },
-            lambda_hat_after: self.lambda_after.filter(|_| f.action.actuator().is_some()),
+            lambda_hat_after: self.lambda_after,
             recovery_s,
         }
     }
@@ -583,6 +584,16 @@ mod tests {
     }
 
     #[test]
+    fn a_fault_at_the_start_has_no_bhat_before_it_and_so_no_shift() {
+        let schedule = FaultSchedule::default();
+        let mut track = FaultTrack::new(effectiveness(0, 2, 0.0, None), &roster(), &schedule);
+        for k in 0..10_000u64 {
+            track.observe_bhat(k as f64 * 0.01, 1.0);
+        }
+        assert_eq!(track.metrics(&roster()).bhat_shift, None);
+    }
+
+    #[test]
     fn the_noise_before_a_fault_is_read_over_its_last_50_s_only() {
         let schedule = FaultSchedule::default();
         let mut track = FaultTrack::new(effectiveness(0, 2, 300.0, None), &roster(), &schedule);
@@ -634,6 +645,8 @@ mod tests {
                     t if (301.0..301.01).contains(&t) => 0.010,
                     // A larger excursion after the response window is no part of the peak.
                     t if (355.0..356.0).contains(&t) => late_peak,
+                    // A second inside the noise that does not last is no recovery.
+                    t if (320.0..321.0).contains(&t) => 0.001,
                     t if t < back => 0.005,
                     _ => 0.001,
                 },
@@ -645,6 +658,9 @@ mod tests {
         assert_eq!(m.peak_error_m, Some(0.010));
         let r = m.recovery_s.expect("settled by 358 s");
         assert!((r - 48.0).abs() < 0.011, "{r}");
+        // Back at 350 s: its 10 s end on the last tick looked at, 360 s.
+        let r = judged(350.0, 0.001).recovery_s.expect("settled at 360 s");
+        assert!((r - 50.0).abs() < 1e-9, "{r}");
         // Back at 365 s: its 10 s inside the noise end after 360 s, so no recovery is found.
         assert_eq!(judged(365.0, 0.001).recovery_s, None);
         let m = judged(348.0, 0.2);
@@ -800,6 +816,18 @@ mod tests {
         };
         // dt = 0.1 s, ticks 0..=9 and the final view (k = 10), metrics window [0.2, 0.5] s.
         let mut tally = Tally::new(&roster, &schedule, [0.2, 0.5], 0.1);
+        // Injected while running: reported like a scripted one.
+        tally.add_fault(fault(
+            3,
+            0.2,
+            None,
+            FaultAction::Bias {
+                vehicle: 2,
+                actuator: 1,
+                value: 1.0,
+            },
+        ));
+        let mut final_records = Vec::new();
         for k in 0..=10u64 {
             let last = k == 10;
             let kf = k as f64;
@@ -859,7 +887,13 @@ mod tests {
                 events: &t.events,
             };
             tally.tick(&view).expect("a tally does no I/O");
+            final_records = t.records.to_vec();
         }
+        let last: Vec<Option<VehicleRecord>> = tally.last_records().collect();
+        assert_eq!(
+            last,
+            final_records.into_iter().map(Some).collect::<Vec<_>>()
+        );
         let s = tally.summary(1.0);
         assert_eq!(s.followers.len(), 2, "the open-loop vehicle is no follower");
         let f1 = &s.followers[0];
@@ -927,5 +961,12 @@ mod tests {
         assert_eq!((link.target, link.link.as_deref()), (None, Some("1->2")));
         assert_eq!(link.peak_error_m, Some(10.0));
         assert_eq!(link.bhat_shift, None, "no actuator");
+        let injected = &s.faults[3];
+        assert_eq!((injected.target, injected.kind.as_str()), (Some(2), "bias"));
+        assert_eq!(
+            injected.peak_error_m,
+            Some(1.0),
+            "USV 2's error from 0.2 s on"
+        );
     }
 }
