@@ -584,6 +584,30 @@ mod tests {
     }
 
     #[test]
+    fn a_follower_that_never_triggers_has_no_interval_and_a_run_without_followers_no_reduction() {
+        let schedule = FaultSchedule::default();
+        let tally = Tally::new(&roster(), &schedule, [0.0, 1.0], 0.01);
+        let s = tally.summary(10.0);
+        assert!(s.followers.iter().all(|f| f.triggers == 0));
+        assert!(
+            s.followers
+                .iter()
+                .all(|f| f.mean_trigger_interval_s.is_none())
+        );
+        assert_eq!(
+            s.communication.reduction,
+            Some(1.0),
+            "4 followers, none sent"
+        );
+        let alone = Roster {
+            members: roster().members.into_iter().take(1).collect(),
+        };
+        let s = Tally::new(&alone, &schedule, [0.0, 1.0], 0.01).summary(10.0);
+        assert_eq!(s.communication.periodic_baseline, 0);
+        assert_eq!(s.communication.reduction, None);
+    }
+
+    #[test]
     fn a_fault_at_the_start_has_no_bhat_before_it_and_so_no_shift() {
         let schedule = FaultSchedule::default();
         let mut track = FaultTrack::new(effectiveness(0, 2, 0.0, None), &roster(), &schedule);
@@ -961,6 +985,8 @@ mod tests {
         assert_eq!((link.target, link.link.as_deref()), (None, Some("1->2")));
         assert_eq!(link.peak_error_m, Some(10.0));
         assert_eq!(link.bhat_shift, None, "no actuator");
+        // The periodic baseline scales with the duration: 2 followers × 2 s at 10 Hz.
+        assert_eq!(tally.summary(2.0).communication.periodic_baseline, 40);
         let injected = &s.faults[3];
         assert_eq!((injected.target, injected.kind.as_str()), (Some(2), "bias"));
         assert_eq!(
