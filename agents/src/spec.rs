@@ -435,7 +435,15 @@ mod tests {
     use super::*;
 
     fn follower(kind: VehicleKind, trigger: TriggerRule, tau_max: Option<Vec<f64>>) -> AgentSpec {
-        AgentSpec::Follower(Box::new(FollowerConfig {
+        AgentSpec::Follower(follower_config(kind, trigger, tau_max))
+    }
+
+    fn follower_config(
+        kind: VehicleKind,
+        trigger: TriggerRule,
+        tau_max: Option<Vec<f64>>,
+    ) -> Box<FollowerConfig> {
+        Box::new(FollowerConfig {
             id: 3,
             dt: 0.01,
             kind,
@@ -457,7 +465,19 @@ mod tests {
             trigger,
             hold: Hold::Predictive,
             trigger_weights: std::array::from_fn(|i| 1.0 + i as f64),
-        }))
+        })
+    }
+
+    fn leader() -> AgentSpec {
+        AgentSpec::Leader {
+            path: LeaderPath::Line {
+                speed_mps: 1.0,
+                heading_rad: 0.0,
+                start_ned_m: [0.0; 3],
+            },
+            dt: 0.01,
+            period_ticks: 1,
+        }
     }
 
     fn round_trip(spec: &AgentSpec, dof: u32) -> AgentSpec {
@@ -494,13 +514,11 @@ mod tests {
     fn the_first_entry_of_every_code_table_crosses_too() {
         // The other round trip uses the second entry of each table (consensus, reconstructed,
         // no crab, nominal feed-forward); a code written as 1 for everything would pass it.
-        let AgentSpec::Follower(mut cfg) = follower(
+        let mut cfg = follower_config(
             VehicleKind::Usv,
             TriggerRule::Static { threshold: 1.0 },
             None,
-        ) else {
-            unreachable!("follower() builds a follower")
-        };
+        );
         cfg.reference = ReferenceMode::Leader;
         cfg.consensus = ConsensusForm::DelayRobust;
         cfg.crab = CrabMode::Ilos;
@@ -525,15 +543,7 @@ mod tests {
             schedule: vec![],
         };
         assert_eq!(open.id(), 7);
-        let leader = AgentSpec::Leader {
-            path: LeaderPath::Line {
-                speed_mps: 1.0,
-                heading_rad: 0.0,
-                start_ned_m: [0.0; 3],
-            },
-            dt: 0.01,
-            period_ticks: 1,
-        };
+        let leader = leader();
         assert_eq!(leader.id(), 0);
     }
 
@@ -556,13 +566,11 @@ mod tests {
             })
         ));
 
-        let AgentSpec::Follower(mut cfg) = follower(
+        let mut cfg = follower_config(
             VehicleKind::Usv,
             TriggerRule::Static { threshold: 1.0 },
             None,
-        ) else {
-            unreachable!("follower() builds a follower")
-        };
+        );
         cfg.offsets = (0..MAX_JOIN_OFFSETS as u32)
             .map(|i| (i, [i as f64, 0.0, 0.0]))
             .collect();
@@ -653,15 +661,7 @@ mod tests {
             schedule: vec![(100, [1.0, 0.0, 2.0, 0.0, 0.0, 0.0]), (0, [0.5; 6])],
         };
         assert_eq!(round_trip(&spec, 3), spec);
-        let leader = AgentSpec::Leader {
-            path: LeaderPath::Line {
-                speed_mps: 1.0,
-                heading_rad: 0.0,
-                start_ned_m: [0.0; 3],
-            },
-            dt: 0.01,
-            period_ticks: 1,
-        };
+        let leader = leader();
         let mut reply = Box::new(JoinReply::EMPTY);
         assert_eq!(leader.write_join(&mut reply), Err(JoinSpecError::Leader));
         let too_long = AgentSpec::OpenLoop {
