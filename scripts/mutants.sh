@@ -43,18 +43,16 @@ while (($#)); do
     esac
     shift
 done
+# Every run: the jobs, and a timeout of 3× the unmutated tests' time, at least 60 s.
+common=(--jobs "$jobs" --timeout-multiplier 3 --minimum-test-timeout 60)
 if ((metrics)); then
     exec cargo mutants \
         --package shoal-orchestrator --test-package shoal-orchestrator \
-        --copy-target true \
+        --copy-target true --profile mutants \
         --file orchestrator/src/metrics.rs --file orchestrator/src/record/tally.rs \
-        --profile mutants \
-        --jobs "$jobs" --timeout-multiplier 3 --minimum-test-timeout 60 \
-        "${passthrough[@]}" -- -- record::tally metrics::
+        "${common[@]}" "${passthrough[@]}" -- -- record::tally metrics::
 fi
 exec cargo mutants \
     --package shoal-agents --package shoal-plant \
     --test-package shoal-agents --test-package shoal-plant \
-    --jobs "$jobs" \
-    --timeout-multiplier 3 --minimum-test-timeout 60 \
-    "${files[@]}" "${passthrough[@]}"
+    "${common[@]}" "${files[@]}" "${passthrough[@]}"

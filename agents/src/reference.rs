@@ -654,7 +654,6 @@ mod tests {
 
     #[test]
     fn wrap_angle_range() {
-        use std::f64::consts::PI;
         assert_eq!(wrap_angle(PI), PI);
         assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
         assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);

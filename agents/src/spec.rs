@@ -543,8 +543,7 @@ mod tests {
             schedule: vec![],
         };
         assert_eq!(open.id(), 7);
-        let leader = leader();
-        assert_eq!(leader.id(), 0);
+        assert_eq!(leader().id(), 0);
     }
 
     #[test]

@@ -24,8 +24,8 @@ pub(crate) const PAPER_LOADED_RATIO: Goal = Goal {
     floor: 0.10,
 };
 
-/// The paper mission in the inline engine with the recorder on (CSV rows and the digest),
-/// ticks/s.
+/// The paper mission in the inline engine with the recorder on as `shoal run` sets it up (CSV,
+/// MCAP and the digest, each on its own thread), ticks/s.
 pub(crate) const PAPER_INLINE: Goal = Goal {
     goal: 200_000.0,
     floor: 150_000.0,
