@@ -1,7 +1,7 @@
 //! `trajectory.csv` and `events.csv`: one row per vehicle every `record_every` ticks (the leader
 //! as its reference, full layout, body velocity), and every event of every tick, in the fixed
 //! kind order the recorder sorts them into. Numbers print in Rust's shortest round-trip form
-//! (`{}` of an f64), with zmij generating the digits: the same bytes for about a third of the cost,
+//! (`{}` of an f64), with zmij generating the digits: the same bytes for a third to a half the cost,
 //! and formatting was a fifth of the recorder thread's time.
 
 use std::fmt::Write as _;
