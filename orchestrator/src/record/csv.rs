@@ -2,7 +2,7 @@
 //! as its reference, full layout, body velocity), and every event of every tick, in the fixed
 //! kind order the recorder sorts them into. Numbers print in Rust's shortest round-trip form
 //! (`{}` of an f64), with zmij generating the digits: the same bytes for a third to a half the cost,
-//! and formatting was a fifth of the recorder thread's time.
+//! and formatting numbers was nearly half of the recorder thread's time (perf, paper run).
 
 use std::fmt::Write as _;
 use std::fs::File;
