@@ -1,8 +1,10 @@
 //! The lab: what Shoal measures about itself and about the paper, apart from the product code
-//! it calls. `shoal bench …` ([`bench`]), `shoal sweep` ([`sweep`]) and `shoal reproduce`
-//! ([`reproduce`]) only run scenarios through the engines and read what they record; nothing in
-//! the product modules depends on them.
+//! it calls. `shoal bench …` ([`bench`]), `shoal sweep` ([`sweep`]; its shards and
+//! `shoal sweep-merge`: [`shard`]) and `shoal reproduce` ([`reproduce`]) only run scenarios
+//! through the engines and read what they record; nothing in the product modules depends on
+//! them.
 
 pub(crate) mod bench;
 pub(crate) mod reproduce;
+pub(crate) mod shard;
 pub(crate) mod sweep;

@@ -1,11 +1,16 @@
 //! `shoal sweep SCENARIO --seeds A..B --set key=v1,v2 …`: the grid of every combination of the
 //! `--set` values × every seed, run on the inline engine on all cores (metrics only, no files per
 //! run), written as one CSV row per run and a markdown table of mean ± sd per setting.
+//!
+//! `--shard K/N` runs the runs of the plan whose index `i` has `i % N == K - 1`, so that N
+//! machines share one grid; [`super::shard`] writes what each ran and merges them.
 
 use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::Metrics;
 use crate::run::metrics_only;
@@ -67,6 +72,66 @@ pub(crate) fn parse_seeds(arg: &str) -> Result<Vec<u64>, String> {
     }
 }
 
+/// The seeds as `--seeds` takes them back: `A..B`, or the one seed.
+pub(crate) fn seeds_label(seeds: &[u64]) -> String {
+    match (seeds.first(), seeds.last()) {
+        (Some(a), Some(b)) if a != b => format!("{a}..{b}"),
+        (Some(a), _) => a.to_string(),
+        _ => String::new(),
+    }
+}
+
+/// `--shard K/N`: the K-th of N disjoint slices of the plan, K counted from 1 (Slurm's
+/// `--array=1-N` hands each task its K as `$SLURM_ARRAY_TASK_ID`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub(crate) struct Shard {
+    pub k: usize,
+    pub n: usize,
+}
+
+impl Shard {
+    pub(crate) fn parse(arg: &str) -> Result<Shard, String> {
+        let bad = |why: &str| format!("--shard {arg}: {why}");
+        let (k, n) = arg
+            .split_once('/')
+            .ok_or_else(|| bad("expected K/N, e.g. 2/3 (shard 2 of 3, K counted from 1)"))?;
+        let num = |s: &str, what: &str| {
+            s.trim().parse::<usize>().map_err(|_| {
+                bad(&format!(
+                    "{what} {s:?} is not a whole number (expected K/N)"
+                ))
+            })
+        };
+        let (k, n) = (num(k, "K")?, num(n, "N")?);
+        if n == 0 {
+            return Err(bad("N must be at least 1"));
+        }
+        if !(1..=n).contains(&k) {
+            return Err(bad(&format!(
+                "K must be between 1 and N = {n} (K counts from 1, as --array=1-{n} does)"
+            )));
+        }
+        Ok(Shard { k, n })
+    }
+
+    /// Round robin rather than blocks: the plan runs each setting's seeds in a row, and settings
+    /// differ in cost, so blocks would give one shard all the slow runs.
+    pub(crate) fn owns(self, index: usize) -> bool {
+        index % self.n == self.k - 1
+    }
+
+    /// How many of `total` runs are this shard's.
+    pub(crate) fn len_of(self, total: usize) -> usize {
+        (0..total).filter(|&i| self.owns(i)).count()
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.k, self.n)
+    }
+}
+
 /// One combination of `--set` values.
 pub(crate) type Setting = Vec<(String, String)>;
 
@@ -98,20 +163,32 @@ pub(crate) fn setting_label(s: &Setting) -> String {
 }
 
 /// One run of the grid.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(crate) struct SweepRun {
+    /// Its place in the plan ([`plan`]'s order).
+    pub index: usize,
     pub setting: Setting,
     pub seed: u64,
     /// Its metrics, or why it did not finish (a divergence is a result).
     pub outcome: Result<Metrics, String>,
 }
 
-/// Build every run's scenario first, so a bad `--set` fails before anything runs.
+/// One run to make.
+#[derive(Debug, Clone)]
+pub(crate) struct Job {
+    pub index: usize,
+    pub setting: Setting,
+    pub seed: u64,
+    pub scenario: Scenario,
+}
+
+/// Build every run's scenario first, so a bad `--set` fails before anything runs. Settings
+/// outer, seeds inner: job `i` is setting `i / seeds.len()` with seed `i % seeds.len()`.
 pub(crate) fn plan(
     base: &Scenario,
     seeds: &[u64],
     settings: &[Setting],
-) -> Result<Vec<(Setting, u64, Scenario)>, String> {
+) -> Result<Vec<Job>, String> {
     let mut jobs = Vec::new();
     for s in settings {
         let mut sc = base.clone();
@@ -121,15 +198,21 @@ pub(crate) fn plan(
         for &seed in seeds {
             let mut run = sc.clone();
             run.set_seed(seed).map_err(|e| e.to_string())?;
-            jobs.push((s.clone(), seed, run));
+            jobs.push(Job {
+                index: jobs.len(),
+                setting: s.clone(),
+                seed,
+                scenario: run,
+            });
         }
     }
     Ok(jobs)
 }
 
-/// Run the jobs on every core; `progress(done, total)` after each.
+/// Run the jobs on every core; `progress(done, total)` after each. The runs come back sorted by
+/// index.
 pub(crate) fn run(
-    jobs: Vec<(Setting, u64, Scenario)>,
+    jobs: Vec<Job>,
     stop: &Stop,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Vec<SweepRun> {
@@ -137,9 +220,9 @@ pub(crate) fn run(
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(total.max(1));
-    let queue = Mutex::new(jobs.into_iter().enumerate());
+    let queue = Mutex::new(jobs.into_iter());
     let done = AtomicUsize::new(0);
-    let results: Mutex<Vec<(usize, SweepRun)>> = Mutex::new(Vec::with_capacity(total));
+    let results: Mutex<Vec<SweepRun>> = Mutex::new(Vec::with_capacity(total));
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| {
@@ -148,24 +231,22 @@ pub(crate) fn run(
                         return;
                     }
                     let next = queue.lock().map_or(None, |mut q| q.next());
-                    let Some((i, (setting, seed, sc))) = next else {
+                    let Some(job) = next else {
                         return;
                     };
-                    let outcome = metrics_only(&sc, stop);
+                    let outcome = metrics_only(&job.scenario, stop);
                     // A run cut short by Ctrl-C is no result: leave it out rather than count
                     // it as a failure.
                     if stop.requested() && outcome.is_err() {
                         return;
                     }
                     if let Ok(mut r) = results.lock() {
-                        r.push((
-                            i,
-                            SweepRun {
-                                setting,
-                                seed,
-                                outcome,
-                            },
-                        ));
+                        r.push(SweepRun {
+                            index: job.index,
+                            setting: job.setting,
+                            seed: job.seed,
+                            outcome,
+                        });
                     }
                     progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
                 }
@@ -173,8 +254,8 @@ pub(crate) fn run(
         }
     });
     let mut out = results.into_inner().unwrap_or_default();
-    out.sort_by_key(|(i, _)| *i);
-    out.into_iter().map(|(_, r)| r).collect()
+    out.sort_by_key(|r| r.index);
+    out
 }
 
 /// Mean and sample standard deviation.
@@ -362,6 +443,115 @@ pub(crate) fn markdown(runs: &[SweepRun]) -> String {
     s
 }
 
+/// What shapes a sweep's runs and its `sweep.md` header, as the command line spelled it: equal
+/// for every shard of one sweep, so that a merge writes the header of the unsharded sweep.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Grid {
+    /// The SCENARIO argument ("paper" or a path).
+    pub scenario: String,
+    pub scenario_name: String,
+    /// `A..B` or one seed ([`seeds_label`]).
+    pub seeds: String,
+    /// Every `--set`, as given.
+    pub sets: Vec<String>,
+    pub duration: Option<f64>,
+    /// The scenario's after `--duration`.
+    pub duration_s: f64,
+    pub dt_s: f64,
+    pub window_s: [f64; 2],
+    /// The scenario's faults that start before the end.
+    pub faults_firing: usize,
+    /// Runs of the whole grid.
+    pub runs: usize,
+}
+
+impl Grid {
+    /// `base` is the scenario after `--duration`.
+    pub(crate) fn new(
+        scenario: &str,
+        base: &Scenario,
+        seeds: &[u64],
+        sets: &[String],
+        duration: Option<f64>,
+        runs: usize,
+    ) -> Grid {
+        Grid {
+            scenario: scenario.to_string(),
+            scenario_name: base.name.clone(),
+            seeds: seeds_label(seeds),
+            sets: sets.to_vec(),
+            duration,
+            duration_s: base.duration_s,
+            dt_s: base.dt_s,
+            window_s: base.metrics.window_s,
+            faults_firing: base
+                .faults
+                .iter()
+                .filter(|f| f.at_s < base.duration_s)
+                .count(),
+            runs,
+        }
+    }
+
+    /// The command that makes the sweep again: what shapes the runs, so neither `--out` nor
+    /// `--shard`.
+    pub(crate) fn command(&self) -> String {
+        let mut command = format!("shoal sweep {} --seeds {}", self.scenario, self.seeds);
+        for a in &self.sets {
+            let _ = write!(command, " --set '{a}'");
+        }
+        if let Some(d) = self.duration {
+            let _ = write!(command, " --duration {d}");
+        }
+        command
+    }
+
+    /// `sweep.md`'s header over `done` runs; `note` follows the parenthesis (an interruption, a
+    /// shard).
+    pub(crate) fn header(&self, done: usize, note: &str) -> String {
+        format!(
+            "# Sweep of {} over seeds {}\n\nGenerated by `{}` (Shoal {}; {done} runs, inline \
+             engine){note}. Every run: {} s at dt = {} s, metrics window [{}, {}] s, {} fault(s) \
+             of the scenario firing.\n\n",
+            self.scenario_name,
+            self.seeds,
+            self.command(),
+            env!("CARGO_PKG_VERSION"),
+            self.duration_s,
+            self.dt_s,
+            self.window_s[0],
+            self.window_s[1],
+            self.faults_firing,
+        )
+    }
+
+    pub(crate) fn axes(&self) -> Result<Vec<Axis>, String> {
+        self.sets.iter().map(|a| parse_set(a)).collect()
+    }
+
+    /// Every run's setting and seed in plan order, from the options alone (no scenario needed).
+    pub(crate) fn layout(&self) -> Result<Vec<(Setting, u64)>, String> {
+        let seeds = parse_seeds(&self.seeds)?;
+        Ok(settings(&self.axes()?)
+            .into_iter()
+            .flat_map(|s| seeds.iter().map(move |&seed| (s.clone(), seed)))
+            .collect())
+    }
+}
+
+/// `sweep.csv` and `sweep.md` (the header, then the table) into `dir`; returns the table.
+pub(crate) fn write_outputs(
+    dir: &Path,
+    runs: &[SweepRun],
+    axes: &[Axis],
+    header: &str,
+) -> std::io::Result<String> {
+    let md = markdown(runs);
+    write_csv(runs, axes, &dir.join("sweep.csv"))?;
+    std::fs::write(dir.join("sweep.md"), format!("{header}{md}"))?;
+    Ok(md)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -391,6 +581,75 @@ mod tests {
                 )
             ]
         );
+    }
+
+    #[test]
+    fn shards_parse_and_split_the_plan_round_robin() {
+        assert_eq!(Shard::parse("2/3"), Ok(Shard { k: 2, n: 3 }));
+        assert_eq!(Shard::parse(" 1 / 1 "), Ok(Shard { k: 1, n: 1 }));
+        assert_eq!(
+            Shard::parse("4/3"),
+            Err(
+                "--shard 4/3: K must be between 1 and N = 3 (K counts from 1, as --array=1-3 does)"
+                    .into()
+            )
+        );
+        assert!(Shard::parse("0/3").is_err_and(|e| e.contains("between 1 and N = 3")));
+        assert_eq!(
+            Shard::parse("1/0"),
+            Err("--shard 1/0: N must be at least 1".into())
+        );
+        for bad in ["x", "2", "2/x", "-1/3", "1/3/4", "/3", ""] {
+            let e = Shard::parse(bad).expect_err(bad);
+            assert!(e.starts_with(&format!("--shard {bad}: ")), "{e}");
+        }
+        assert_eq!(Shard { k: 2, n: 3 }.to_string(), "2/3");
+        let s = Shard { k: 1, n: 3 };
+        assert_eq!((0..7).filter(|&i| s.owns(i)).collect::<Vec<_>>(), [0, 3, 6]);
+        for n in 1..=5 {
+            for total in 0..12 {
+                let shards: Vec<Shard> = (1..=n).map(|k| Shard { k, n }).collect();
+                for i in 0..total {
+                    let owners = shards.iter().filter(|s| s.owns(i)).count();
+                    assert_eq!(owners, 1, "run {i} of {total} in {owners} of {n} shards");
+                }
+                let sizes: Vec<usize> = shards.iter().map(|s| s.len_of(total)).collect();
+                assert_eq!(sizes.iter().sum::<usize>(), total);
+                let (lo, hi) = (sizes.iter().min(), sizes.iter().max());
+                assert!(hi.zip(lo).is_some_and(|(h, l)| h - l <= 1), "{sizes:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_header_names_what_shapes_the_runs_only() {
+        let mut base = Scenario::paper().expect("paper");
+        base.clip_duration(2.0).expect("clip");
+        let sets = vec!["trigger.hold=zoh,formation".to_string()];
+        let grid = Grid::new(
+            "paper",
+            &base,
+            &parse_seeds("1..3").expect("seeds"),
+            &sets,
+            Some(2.0),
+            6,
+        );
+        assert_eq!(
+            grid.header(6, ""),
+            format!(
+                "# Sweep of paper over seeds 1..3\n\nGenerated by `shoal sweep paper --seeds 1..3 \
+                 --set 'trigger.hold=zoh,formation' --duration 2` (Shoal {}; 6 runs, inline \
+                 engine). Every run: 2 s at dt = 0.01 s, metrics window [0, 2] s, 0 fault(s) of \
+                 the scenario firing.\n\n",
+                env!("CARGO_PKG_VERSION")
+            )
+        );
+        assert_eq!(
+            grid.layout().expect("layout")[4],
+            (vec![("trigger.hold".into(), "formation".into())], 2)
+        );
+        assert_eq!(seeds_label(&[7]), "7");
+        assert_eq!(seeds_label(&parse_seeds("3..5").expect("seeds")), "3..5");
     }
 
     #[test]
