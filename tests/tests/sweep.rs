@@ -1,5 +1,7 @@
 //! `shoal sweep` through the real binary: the grid × seeds it runs, what the CSV and the markdown
-//! hold, a bad `--set` refused before anything runs, and Ctrl-C keeping the finished runs.
+//! hold, a bad `--set` refused before anything runs, and Ctrl-C keeping the finished runs; a sweep
+//! split with `--shard K/N` and put back together by `shoal sweep-merge`, byte for byte, and what
+//! the merge refuses.
 
 use std::time::Duration;
 
@@ -162,4 +164,207 @@ fn ctrl_c_keeps_the_runs_that_finished() {
     );
     let md = std::fs::read_to_string(dir.join("sweep.md")).expect("sweep.md");
     assert!(md.contains("interrupted after"), "{md}");
+}
+
+/// `shoal sweep paper` over `seeds` with two holds and 5 s runs into `dir`, with `extra` options.
+fn small_sweep(seeds: &str, dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "sweep",
+        "paper",
+        "--seeds",
+        seeds,
+        "--set",
+        "trigger.hold=zoh,formation",
+        "--duration",
+        "5",
+        "--out",
+        dir.to_str().expect("path"),
+    ];
+    args.extend_from_slice(extra);
+    shoal(&args, Duration::from_secs(120))
+}
+
+fn merge(dirs: &[&std::path::Path], out: &std::path::Path) -> std::process::Output {
+    let mut args = vec!["sweep-merge"];
+    args.extend(dirs.iter().map(|d| d.to_str().expect("path")));
+    args.extend(["--out", out.to_str().expect("path")]);
+    shoal(&args, Duration::from_secs(30))
+}
+
+/// One line on stderr, `error: …`, exit 2.
+fn refused(out: &std::process::Output) -> String {
+    assert_eq!(out.status.code(), Some(2), "{}", describe(out));
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(stderr.lines().count(), 1, "one line: {stderr}");
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    stderr
+}
+
+fn read(path: &std::path::Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn three_shards_merge_into_the_unsharded_sweep_byte_for_byte() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let whole = tmp.path().join("whole");
+    let out = small_sweep("1..3", &whole, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let shards: Vec<std::path::PathBuf> = (1..=3)
+        .map(|k| tmp.path().join(format!("shard-{k}")))
+        .collect();
+    for (k, dir) in (1..=3).zip(&shards) {
+        let out = small_sweep("1..3", dir, &["--shard", &format!("{k}/3")]);
+        assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+        // Useful alone: its own two runs (round robin over the 6), and a header that says so.
+        assert_eq!(csv_rows(&dir.join("sweep.csv")).len(), 1 + 2);
+        let md = std::fs::read_to_string(dir.join("sweep.md")).expect("sweep.md");
+        assert!(
+            md.contains(&format!("; shard {k}/3 of a 6-run sweep.")),
+            "{md}"
+        );
+        let file: serde_json::Value =
+            serde_json::from_slice(&read(&dir.join("shard.json"))).expect("shard.json");
+        assert_eq!(file["shard"], serde_json::json!({"k": k, "n": 3}));
+        assert_eq!(file["interrupted"], false);
+        let indices: Vec<u64> = file["runs"]
+            .as_array()
+            .expect("runs")
+            .iter()
+            .filter_map(|r| r["index"].as_u64())
+            .collect();
+        assert_eq!(indices, [k - 1, k + 2]);
+    }
+    let merged = tmp.path().join("merged");
+    // The folders in any order.
+    let out = merge(&[&shards[2], &shards[0], &shards[1]], &merged);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    for f in ["sweep.csv", "sweep.md"] {
+        let (a, b) = (read(&whole.join(f)), read(&merged.join(f)));
+        assert!(
+            a == b,
+            "{f} differs:\n--- unsharded\n{}\n--- merged\n{}",
+            String::from_utf8_lossy(&a),
+            String::from_utf8_lossy(&b)
+        );
+    }
+    assert_eq!(csv_rows(&merged.join("sweep.csv")).len(), 1 + 6);
+    let md = std::fs::read_to_string(merged.join("sweep.md")).expect("sweep.md");
+    assert!(
+        !md.contains("shard") && md.contains("; 6 runs, inline engine)"),
+        "{md}"
+    );
+}
+
+#[test]
+fn a_bad_shard_is_refused_before_anything_runs() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("sweep");
+    for (shard, says) in [
+        ("4/3", "--shard 4/3: K must be between 1 and N = 3"),
+        ("0/3", "--shard 0/3: K must be between 1 and N = 3"),
+        ("1/0", "--shard 1/0: N must be at least 1"),
+        ("x", "--shard x: expected K/N"),
+        ("2/x", "--shard 2/x: N \"x\" is not a whole number"),
+    ] {
+        let stderr = refused(&small_sweep("1..3", &dir, &["--shard", shard]));
+        assert!(stderr.contains(says), "--shard {shard}: {stderr}");
+        assert!(!dir.exists(), "--shard {shard} created {}", dir.display());
+    }
+}
+
+#[test]
+fn merging_refuses_other_grids_overlaps_and_missing_shards() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let a1 = tmp.path().join("a1");
+    let a2 = tmp.path().join("a2");
+    let b2 = tmp.path().join("b2");
+    let whole = tmp.path().join("whole");
+    for (seeds, dir, shard) in [
+        ("1..2", &a1, Some("1/2")),
+        ("1..2", &a2, Some("2/2")),
+        ("1..3", &b2, Some("2/2")),
+        ("1..2", &whole, None),
+    ] {
+        let extra: Vec<&str> = shard.map_or_else(Vec::new, |s| vec!["--shard", s]);
+        let out = small_sweep(seeds, dir, &extra);
+        assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    }
+    let merged = tmp.path().join("merged");
+    let (a1s, b2s) = (a1.display().to_string(), b2.display().to_string());
+    let e = refused(&merge(&[&a1, &b2], &merged));
+    assert!(
+        e.contains(&format!(
+            "{b2s}: not the same sweep as {a1s}: seeds 1..3, not 1..2"
+        )),
+        "{e}"
+    );
+    let e = refused(&merge(&[&a1], &merged));
+    assert!(
+        e.contains("missing shard 2/2: 2 of the 4 runs are absent"),
+        "{e}"
+    );
+    let e = refused(&merge(&[&a1, &a1, &a2], &merged));
+    assert!(e.contains(&format!("{a1s}: shard 1/2 again")), "{e}");
+    let e = refused(&merge(&[&a1, &whole], &merged));
+    assert!(
+        e.contains(&format!("{}: no shard.json", whole.display())),
+        "{e}"
+    );
+    assert!(!merged.exists(), "a refused merge writes nothing");
+    // The good pair merges; a second merge into the same folder needs --force.
+    let out = merge(&[&a1, &a2], &merged);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    assert_eq!(
+        read(&merged.join("sweep.csv")),
+        read(&whole.join("sweep.csv"))
+    );
+    let e = refused(&merge(&[&a1, &a2], &merged));
+    assert!(e.contains("folder is not empty"), "{e}");
+}
+
+#[test]
+fn an_interrupted_shard_is_not_merged() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("shard");
+    // 50 runs of 200 s in this shard; the signal comes once two have finished, whatever the
+    // machine's speed.
+    let sweep = Background::start(&[
+        "sweep",
+        "paper",
+        "--seeds",
+        "1..100",
+        "--duration",
+        "200",
+        "--shard",
+        "1/2",
+        "--out",
+        dir.to_str().expect("path"),
+    ]);
+    assert!(
+        eventually(Duration::from_secs(300), || sweep
+            .stderr_so_far()
+            .contains(": 2 of 50 runs done")),
+        "no two runs finished: {}",
+        sweep.stderr_so_far()
+    );
+    sweep.signal(2);
+    let (code, stderr, _) = sweep.wait(Duration::from_secs(20));
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(stderr.contains("sweep-merge refuses it"), "{stderr}");
+    let file: serde_json::Value =
+        serde_json::from_slice(&read(&dir.join("shard.json"))).expect("shard.json");
+    assert_eq!(file["interrupted"], true);
+    let done = file["runs"].as_array().map_or(0, Vec::len);
+    assert!((2..50).contains(&done), "{done} runs recorded");
+    let merged = tmp.path().join("merged");
+    let e = refused(&merge(&[&dir], &merged));
+    assert!(
+        e.contains(&format!(
+            "{}: shard 1/2 was interrupted after {done} of its 50 runs",
+            dir.display()
+        )),
+        "{e}"
+    );
+    assert!(!merged.exists());
 }
