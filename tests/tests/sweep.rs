@@ -301,7 +301,7 @@ fn merging_refuses_other_grids_overlaps_and_missing_shards() {
     );
     let e = refused(&merge(&[&a1], &merged));
     assert!(
-        e.contains("missing shard 2/2: 2 of the 4 runs are absent"),
+        e.contains("missing shard 2/2, with 2 of the 4 runs"),
         "{e}"
     );
     let e = refused(&merge(&[&a1, &a1, &a2], &merged));

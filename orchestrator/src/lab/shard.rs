@@ -120,7 +120,7 @@ pub(crate) enum ShardError {
     },
     #[error("no shard folder given")]
     NoShards,
-    #[error("missing shard{plural} {shards}: {runs} of the {total} runs are absent")]
+    #[error("missing shard{plural} {shards}, with {runs} of the {total} runs")]
     Incomplete {
         plural: &'static str,
         shards: String,
@@ -416,7 +416,7 @@ mod tests {
 
         let err = |s: &[(PathBuf, ShardFile)]| merge(s).expect_err("refused").to_string();
         let e = err(&shards[..2]);
-        assert_eq!(e, "missing shards 3/4, 4/4: 2 of the 6 runs are absent");
+        assert_eq!(e, "missing shards 3/4, 4/4, with 2 of the 6 runs");
         let e = err(&[shards[0].clone(), shards[1].clone(), shards[1].clone()]);
         assert!(
             e.starts_with("shards/2: shard 2/4 again (also shards/2)"),
