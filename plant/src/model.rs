@@ -807,3 +807,69 @@ impl Dynamics<6> for Remus100 {
         ))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// REMUS 100 with every parameter the scalar forms below could drop a term of made
+    /// non-zero and distinct: r_g and r_b off every axis, W ≠ B, an M_A with no two entries
+    /// equal (the real vehicle's symmetric hull zeroes many of those terms).
+    fn asymmetric() -> Remus100 {
+        let mut m = Remus100::new(1.07);
+        m.r_g = Vector3::new(0.011, -0.007, 0.023);
+        m.r_b = Vector3::new(-0.013, 0.005, -0.009);
+        m.a = Vector6::new(1.1, 2.3, 3.7, 0.19, 4.3, 5.9);
+        m
+    }
+
+    fn attitudes() -> [[f64; 3]; 4] {
+        [
+            [0.3, -0.4, 1.2],
+            [-0.7, 0.2, -2.5],
+            [1.1, 0.9, 0.4],
+            [0.0, -1.2, 3.0],
+        ]
+    }
+
+    /// gvect's expanded form (§3, §6.3) against the vector form it comes from: in {b}, the
+    /// weight f_g = Rᵀ [0, 0, W] at r_g and the buoyancy f_b = Rᵀ [0, 0, −B] at r_b give
+    /// g(η) = −[f_g + f_b; r_g × f_g + r_b × f_b].
+    #[test]
+    fn restoring_is_weight_and_buoyancy_at_their_centres() {
+        let m = asymmetric();
+        for [phi, theta, psi] in attitudes() {
+            let eta = Vector6::new(1.0, -2.0, 3.0, phi, theta, psi);
+            let rt = Attitude::new(phi, theta, psi).rotation().transpose();
+            let f_g = rt * Vector3::new(0.0, 0.0, m.weight);
+            let f_b = rt * Vector3::new(0.0, 0.0, -m.buoyancy);
+            let force = -(f_g + f_b);
+            let moment = -(m.r_g.cross(&f_g) + m.r_b.cross(&f_b));
+            let want = Vector6::new(force.x, force.y, force.z, moment.x, moment.y, moment.z);
+            let got = m.restoring(&eta);
+            assert!(
+                (got - want).norm() <= 1e-12 * want.norm(),
+                "attitude {:?}: {got} against {want}",
+                [phi, theta, psi]
+            );
+        }
+    }
+
+    /// The written-out C_A(ν) ν against the zeroed matrix times ν, with an M_A whose entries
+    /// all differ.
+    #[test]
+    fn added_mass_coriolis_times_is_the_zeroed_matrix_times_nu() {
+        let m = asymmetric();
+        for nu in [
+            Vector6::new(1.5, -0.3, 0.2, 0.1, -0.05, 0.2),
+            Vector6::new(-0.4, 0.8, -0.6, -0.3, 0.25, -0.15),
+        ] {
+            let want = m.added_mass_coriolis_matrix(&nu) * nu;
+            let got = m.added_mass_coriolis_times(&nu);
+            assert!(
+                (got - want).norm() <= 1e-12 * want.norm(),
+                "ν = {nu}: {got} against {want}"
+            );
+        }
+    }
+}
