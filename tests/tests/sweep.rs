@@ -300,10 +300,7 @@ fn merging_refuses_other_grids_overlaps_and_missing_shards() {
         "{e}"
     );
     let e = refused(&merge(&[&a1], &merged));
-    assert!(
-        e.contains("missing shard 2/2, with 2 of the 4 runs"),
-        "{e}"
-    );
+    assert!(e.contains("missing shard 2/2, with 2 of the 4 runs"), "{e}");
     let e = refused(&merge(&[&a1, &a1, &a2], &merged));
     assert!(e.contains(&format!("{a1s}: shard 1/2 again")), "{e}");
     let e = refused(&merge(&[&a1, &whole], &merged));

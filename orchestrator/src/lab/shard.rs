@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::lab::sweep::{Grid, Job, Shard, SweepRun, setting_label};
+use crate::lab::sweep::{Grid, Job, MAX_SHARDS, Shard, SweepRun, setting_label};
 
 /// A shard folder's record of its runs.
 pub(crate) const FILE: &str = "shard.json";
@@ -208,10 +208,10 @@ pub(crate) fn read(dir: &Path) -> Result<ShardFile, ShardError> {
         reason: e.to_string(),
     })?;
     let Shard { k, n } = file.shard;
-    if !(1..=n).contains(&k) {
+    if !(1..=n).contains(&k) || n > MAX_SHARDS {
         return Err(ShardError::Corrupt {
             dir: shown,
-            reason: format!("shard {k}/{n} is not K/N with 1 ≤ K ≤ N"),
+            reason: format!("shard {k}/{n} is not K/N with 1 ≤ K ≤ N ≤ {MAX_SHARDS}"),
         });
     }
     Ok(file)
@@ -244,6 +244,22 @@ fn difference(theirs: &Grid, ours: &Grid) -> String {
     } else {
         "the same options, but the scenario's content differs".into()
     }
+}
+
+/// The first few shards of a list, and how many more: a merge given 3 of 1 000 shards says so in
+/// one line.
+fn listed(shards: &[Shard]) -> String {
+    const SHOWN: usize = 8;
+    let mut s = shards
+        .iter()
+        .take(SHOWN)
+        .map(Shard::to_string)
+        .collect::<Vec<_>>()
+        .join(", ");
+    if shards.len() > SHOWN {
+        s.push_str(&format!(" and {} more", shards.len() - SHOWN));
+    }
+    s
 }
 
 /// Check that `shards` (folder, file) are every shard of one sweep, each once and complete, made
@@ -343,11 +359,7 @@ pub(crate) fn merge(shards: &[(PathBuf, ShardFile)]) -> Result<(Grid, Vec<SweepR
     if !missing.is_empty() {
         return Err(ShardError::Incomplete {
             plural: if missing.len() == 1 { "" } else { "s" },
-            shards: missing
-                .iter()
-                .map(Shard::to_string)
-                .collect::<Vec<_>>()
-                .join(", "),
+            shards: listed(&missing),
             runs: missing.iter().map(|s| s.len_of(total)).sum(),
             total,
         });
@@ -417,6 +429,11 @@ mod tests {
         let err = |s: &[(PathBuf, ShardFile)]| merge(s).expect_err("refused").to_string();
         let e = err(&shards[..2]);
         assert_eq!(e, "missing shards 3/4, 4/4, with 2 of the 6 runs");
+        let many: Vec<Shard> = (3..=20).map(|k| Shard { k, n: 20 }).collect();
+        assert_eq!(
+            listed(&many),
+            "3/20, 4/20, 5/20, 6/20, 7/20, 8/20, 9/20, 10/20 and 10 more"
+        );
         let e = err(&[shards[0].clone(), shards[1].clone(), shards[1].clone()]);
         assert!(
             e.starts_with("shards/2: shard 2/4 again (also shards/2)"),
@@ -479,13 +496,15 @@ mod tests {
         assert_eq!(read(tmp.path()).expect("read"), file);
         assert!(!tmp.path().join("shard.json.partial").exists());
         // Shard numbers a merge could not index by: refused as it is read, not a panic later.
-        for (k, n) in [(0, 3), (4, 3), (1, 0)] {
+        for (k, n) in [(0, 3), (4, 3), (1, 0), (1, MAX_SHARDS + 1)] {
             let mut bad = file.clone();
             bad.shard = Shard { k, n };
             write(tmp.path(), &bad).expect("write");
             let e = read(tmp.path()).expect_err("bad shard").to_string();
             assert!(
-                e.ends_with(&format!("shard {k}/{n} is not K/N with 1 ≤ K ≤ N")),
+                e.ends_with(&format!(
+                    "shard {k}/{n} is not K/N with 1 ≤ K ≤ N ≤ {MAX_SHARDS}"
+                )),
                 "{e}"
             );
         }

@@ -89,6 +89,9 @@ pub(crate) struct Shard {
     pub n: usize,
 }
 
+/// More shards than any cluster's job array holds; a bound keeps a merge's bookkeeping small.
+pub(crate) const MAX_SHARDS: usize = 100_000;
+
 impl Shard {
     pub(crate) fn parse(arg: &str) -> Result<Shard, String> {
         let bad = |why: &str| format!("--shard {arg}: {why}");
@@ -105,6 +108,9 @@ impl Shard {
         let (k, n) = (num(k, "K")?, num(n, "N")?);
         if n == 0 {
             return Err(bad("N must be at least 1"));
+        }
+        if n > MAX_SHARDS {
+            return Err(bad(&format!("N must be at most {MAX_SHARDS}")));
         }
         if !(1..=n).contains(&k) {
             return Err(bad(&format!(
@@ -598,6 +604,17 @@ mod tests {
         assert_eq!(
             Shard::parse("1/0"),
             Err("--shard 1/0: N must be at least 1".into())
+        );
+        assert_eq!(
+            Shard::parse("1/100000"),
+            Ok(Shard {
+                k: 1,
+                n: MAX_SHARDS
+            })
+        );
+        assert_eq!(
+            Shard::parse("1/100001"),
+            Err("--shard 1/100001: N must be at most 100000".into())
         );
         for bad in ["x", "2", "2/x", "-1/3", "1/3/4", "/3", ""] {
             let e = Shard::parse(bad).expect_err(bad);
