@@ -46,6 +46,10 @@ done
 # Every run: the jobs, and a timeout of 3× the unmutated tests' time, at least 60 s.
 common=(--jobs "$jobs" --timeout-multiplier 3 --minimum-test-timeout 60)
 if ((metrics)); then
+    if ((${#files[@]})); then
+        echo "scripts/mutants.sh: --metrics mutates metrics.rs and record/tally.rs; give no files with it" >&2
+        exit 2
+    fi
     exec cargo mutants \
         --package shoal-orchestrator --test-package shoal-orchestrator \
         --copy-target true --profile mutants \
