@@ -126,30 +126,41 @@ fn a_bad_set_is_refused_before_anything_runs() {
     assert!(!dir.join("sweep.csv").exists());
 }
 
-#[test]
-fn ctrl_c_keeps_the_runs_that_finished() {
-    let tmp = tempfile::tempdir().expect("temp dir");
-    let dir = tmp.path().join("sweep");
-    // 60 full 800 s runs; the signal comes once two have finished, whatever the machine's speed
-    // (the sweep prints a line per finished run when stderr is not a terminal).
-    let sweep = Background::start(&[
-        "sweep",
-        "paper",
-        "--seeds",
-        "1..60",
-        "--out",
-        dir.to_str().expect("path"),
-    ]);
+/// Start `shoal ARGS`, a sweep of `runs` runs, and send it SIGINT once two have finished, whatever
+/// the machine's speed (the sweep prints a line per finished run when stderr is not a terminal);
+/// it must exit 130. Its stderr.
+fn ctrl_c_after_two_runs(args: &[&str], runs: usize) -> String {
+    let sweep = Background::start(args);
+    let two_done = format!(": 2 of {runs} runs done");
     assert!(
         eventually(Duration::from_secs(300), || sweep
             .stderr_so_far()
-            .contains(": 2 of 60 runs done")),
+            .contains(&two_done)),
         "no two runs finished: {}",
         sweep.stderr_so_far()
     );
     sweep.signal(2);
     let (code, stderr, _) = sweep.wait(Duration::from_secs(20));
     assert_eq!(code, Some(130), "{stderr}");
+    stderr
+}
+
+#[test]
+fn ctrl_c_keeps_the_runs_that_finished() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = tmp.path().join("sweep");
+    // 60 full 800 s runs, interrupted once two have finished.
+    let stderr = ctrl_c_after_two_runs(
+        &[
+            "sweep",
+            "paper",
+            "--seeds",
+            "1..60",
+            "--out",
+            dir.to_str().expect("path"),
+        ],
+        60,
+    );
     assert!(stderr.contains("interrupted after"), "{stderr}");
     let rows = csv_rows(&dir.join("sweep.csv"));
     assert!(
@@ -324,30 +335,22 @@ fn merging_refuses_other_grids_overlaps_and_missing_shards() {
 fn an_interrupted_shard_is_not_merged() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let dir = tmp.path().join("shard");
-    // 50 runs of 200 s in this shard; the signal comes once two have finished, whatever the
-    // machine's speed.
-    let sweep = Background::start(&[
-        "sweep",
-        "paper",
-        "--seeds",
-        "1..100",
-        "--duration",
-        "200",
-        "--shard",
-        "1/2",
-        "--out",
-        dir.to_str().expect("path"),
-    ]);
-    assert!(
-        eventually(Duration::from_secs(300), || sweep
-            .stderr_so_far()
-            .contains(": 2 of 50 runs done")),
-        "no two runs finished: {}",
-        sweep.stderr_so_far()
+    // 50 runs of 200 s in this shard, interrupted once two have finished.
+    let stderr = ctrl_c_after_two_runs(
+        &[
+            "sweep",
+            "paper",
+            "--seeds",
+            "1..100",
+            "--duration",
+            "200",
+            "--shard",
+            "1/2",
+            "--out",
+            dir.to_str().expect("path"),
+        ],
+        50,
     );
-    sweep.signal(2);
-    let (code, stderr, _) = sweep.wait(Duration::from_secs(20));
-    assert_eq!(code, Some(130), "{stderr}");
     assert!(stderr.contains("sweep-merge refuses it"), "{stderr}");
     let file: serde_json::Value =
         serde_json::from_slice(&read(&dir.join("shard.json"))).expect("shard.json");
