@@ -126,9 +126,10 @@ impl Shard {
         index % self.n == self.k - 1
     }
 
-    /// How many of `total` runs are this shard's.
+    /// How many of `total` runs are this shard's: the indices K − 1, K − 1 + N, … below `total`.
+    /// Counted, not enumerated: a merge asks it of every missing shard, up to [`MAX_SHARDS`].
     pub(crate) fn len_of(self, total: usize) -> usize {
-        (0..total).filter(|&i| self.owns(i)).count()
+        (total + self.n - self.k) / self.n
     }
 }
 
@@ -629,6 +630,10 @@ mod tests {
                 for i in 0..total {
                     let owners = shards.iter().filter(|s| s.owns(i)).count();
                     assert_eq!(owners, 1, "run {i} of {total} in {owners} of {n} shards");
+                }
+                for s in &shards {
+                    let owned = (0..total).filter(|&i| s.owns(i)).count();
+                    assert_eq!(s.len_of(total), owned, "shard {s} of {total} runs");
                 }
                 let sizes: Vec<usize> = shards.iter().map(|s| s.len_of(total)).collect();
                 assert_eq!(sizes.iter().sum::<usize>(), total);
