@@ -540,3 +540,31 @@ fn the_actuator_range_is_lambda_times_the_limit_about_the_bias_and_a_point_when_
     );
     assert_eq!(plant.actuator_range(2, 0), None, "past the last vehicle");
 }
+
+/// A state RK4 can step into finite poses but not finite velocities (only its last stage
+/// overflows: the quadratic sway damping squares a 1e30 m/s sway at every stage) must be
+/// refused as well: a step is refused when either half of the state is not finite.
+#[test]
+fn a_step_that_leaves_only_the_velocity_non_finite_is_refused() {
+    let mut v = usv(1);
+    v.nu0 = [0.0, 1e30, 0.0, 0.0, 0.0, 0.0];
+    let (eta, nu) = rk4_step(
+        &Otter::default(),
+        &Vector3::from_fn(|i, _| v.eta0[i]),
+        &Vector3::from_fn(|i, _| v.nu0[i]),
+        &Vector3::zeros(),
+        &Vector3::new(0.3, 0.0, 0.0),
+        DT,
+    )
+    .unwrap();
+    assert!(eta.iter().all(|x| x.is_finite()), "η = {eta:?}");
+    assert!(!nu.iter().all(|x| x.is_finite()), "ν = {nu:?}");
+    let mut plant = PlantCore::new(config(vec![v], vec![])).unwrap();
+    let before = plant.states().to_vec();
+    let mut tau_act = [[0.0; 6]; 1];
+    assert_eq!(
+        plant.step(&[[0.0; 6]], &mut tau_act),
+        Err(PlantError::NonFinite { vehicle: 1, t: 0.0 })
+    );
+    assert_eq!(plant.states(), &before[..]);
+}
