@@ -134,12 +134,15 @@ def main() -> int:
     ap.add_argument("--threshold", type=float, default=None,
                     help="static trigger threshold on ‖Δη‖² + ‖Δη̇‖² (default: the scenario's)")
     ap.add_argument("--shoal", default=None, help="find the run with `PATH ps --json`")
+    ap.add_argument("--connect", default=None,
+                    help="join over zenoh through the bridge of a run started with --listen, "
+                         "e.g. tcp/10.0.0.5:7447 (needs the run id and eclipse-zenoh)")
     args = ap.parse_args()
     if args.threshold is not None and not args.threshold > 0:
         print("error: --threshold must be positive", file=sys.stderr)
         return 2
     vehicle = int(args.vehicle) if args.vehicle.isdigit() else args.vehicle
-    return PdFollower(args.threshold).run(args.run_id, vehicle, args.shoal)
+    return PdFollower(args.threshold).run(args.run_id, vehicle, args.shoal, args.connect)
 
 
 if __name__ == "__main__":

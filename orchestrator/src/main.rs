@@ -105,6 +105,12 @@ enum Command {
         /// How long an external agent may take over one tick before the run declares it gone, s.
         #[arg(long, value_name = "S", default_value_t = shoal_processes::DEFAULT_TICK_TIMEOUT.as_secs_f64())]
         external_timeout: f64,
+        /// Open the run to the network over zenoh at ENDPOINT (process engine; a build with the
+        /// `zenoh` feature): its taps go out under shoal/<run id>/…, and an external vehicle's
+        /// agent may join from another host with `shoal agent --join … --connect ENDPOINT`.
+        #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, require_equals = true,
+              default_missing_value = DEFAULT_LISTEN)]
+        listen: Option<String>,
     },
     /// Validate a scenario and print its resolved summary.
     Check {
@@ -207,9 +213,21 @@ enum Command {
         /// Role: the run id of an agent the orchestrator starts.
         #[arg(long, hide = true, requires = "id")]
         run: Option<String>,
+        /// Join over zenoh through the run's bridge at ENDPOINT (a run started with --listen;
+        /// a build with the `zenoh` feature) instead of over this machine's shared memory.
+        #[arg(long, value_name = "ENDPOINT", requires = "join")]
+        connect: Option<String>,
         /// Test hook: the protocol version the join claims.
         #[arg(long, hide = true, default_value_t = shoal_protocol::PROTOCOL_VERSION)]
         protocol_version: u32,
+    },
+    /// Role: the zenoh bridge of a run opened with --listen (started by `shoal run`).
+    #[command(hide = true)]
+    Bridge {
+        #[arg(long)]
+        run: String,
+        #[arg(long)]
+        listen: String,
     },
     /// The paper-vs-Shoal study over many seeds (Table 2 as mean ± sd, every trigger and hold,
     /// a DETM parameter sweep, probes): writes docs/reproduction.md.
@@ -395,6 +413,7 @@ fn main() -> ExitCode {
             ExitCode::from(crate::live::inject_main(&run_id, &fault))
         }
         Command::Plant { run } => ExitCode::from(roles::main("plant", ChildRole::Plant, &run)),
+        Command::Bridge { run, listen } => bridge(&run, &listen),
         Command::Channel { run } => {
             ExitCode::from(roles::main("channel", ChildRole::Channel, &run))
         }
@@ -403,11 +422,13 @@ fn main() -> ExitCode {
             vehicle,
             id,
             run,
+            connect,
             protocol_version,
         } => match (join, vehicle, id, run) {
-            (Some(run_id), Some(vehicle), _, _) => {
-                ExitCode::from(roles::join_main(&run_id, &vehicle, protocol_version))
-            }
+            (Some(run_id), Some(vehicle), _, _) => match connect {
+                None => ExitCode::from(roles::join_main(&run_id, &vehicle, protocol_version)),
+                Some(endpoint) => remote_join(&run_id, &vehicle, &endpoint, protocol_version),
+            },
             (_, _, Some(id), Some(run)) => {
                 ExitCode::from(roles::main("agent", ChildRole::Agent { id }, &run))
             }
@@ -430,7 +451,18 @@ fn main() -> ExitCode {
             external,
             join_timeout,
             external_timeout,
+            listen,
         } => {
+            if listen.is_some() {
+                if !cfg!(feature = "zenoh") {
+                    return invalid(WITHOUT_ZENOH);
+                }
+                if engine == EngineKind::Inline {
+                    return invalid(
+                        "--listen needs the process engine (the bridge is a tap of its services); drop --engine inline",
+                    );
+                }
+            }
             let pace = match Pace::parse(&pace) {
                 Ok(p) => p,
                 Err(e) => return invalid(e),
@@ -499,6 +531,7 @@ fn main() -> ExitCode {
                 wait_viewer,
                 taps,
                 external,
+                listen,
             };
             run_command(req)
         }
@@ -573,10 +606,17 @@ fn run_command(req: RunRequest) -> ExitCode {
         }
     };
     out!("run {run_id}");
+    if let Some(endpoint) = &req.listen {
+        out!("listen: zenoh on {endpoint}, keys shoal/{run_id}/…");
+    }
+    let connect = req
+        .listen
+        .as_ref()
+        .map_or_else(String::new, |e| format!(" --connect {e}"));
     for id in &req.external.ids {
         if let Some(v) = req.scenario.vehicles.iter().find(|v| v.id == *id) {
             out!(
-                "attach: {} is driven from outside; start its agent with: shoal agent --join {run_id} --vehicle {:?}",
+                "attach: {} is driven from outside; start its agent with: shoal agent --join {run_id} --vehicle {:?}{connect}",
                 v.name,
                 v.name
             );
@@ -977,4 +1017,32 @@ fn sweep_merge_command(dirs: &[PathBuf], out: &std::path::Path, force: bool) -> 
         files.len()
     );
     ExitCode::SUCCESS
+}
+
+/// Where `shoal run --listen` listens when no endpoint is given: loopback only.
+const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+const WITHOUT_ZENOH: &str = "this shoal was built without the zenoh feature: build it with \
+                             `cargo build --release --features zenoh`";
+
+#[cfg(feature = "zenoh")]
+fn bridge(run_id: &str, listen: &str) -> ExitCode {
+    ExitCode::from(shoal_processes::remote::bridge::main(run_id, listen))
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn bridge(_run_id: &str, _listen: &str) -> ExitCode {
+    invalid(WITHOUT_ZENOH)
+}
+
+#[cfg(feature = "zenoh")]
+fn remote_join(run_id: &str, vehicle: &str, endpoint: &str, version: u32) -> ExitCode {
+    ExitCode::from(shoal_processes::remote::remote_agent::main(
+        run_id, vehicle, endpoint, version,
+    ))
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn remote_join(_run_id: &str, _vehicle: &str, _endpoint: &str, _version: u32) -> ExitCode {
+    invalid(WITHOUT_ZENOH)
 }

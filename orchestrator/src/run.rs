@@ -59,6 +59,8 @@ pub(crate) struct RunRequest {
     pub taps: usize,
     /// `--external` and the scenario's external vehicles, with their timeouts.
     pub external: shoal_processes::ExternalAgents,
+    /// `--listen`: the zenoh endpoint the run's bridge listens on.
+    pub listen: Option<String>,
 }
 
 /// How a run ended, mapped to the exit code by `main`.
@@ -211,6 +213,7 @@ pub(crate) fn execute(
                 taps: req.taps,
                 intake: Some(&mut live),
                 external: req.external.clone(),
+                listen: req.listen.clone(),
             };
             match shoal_processes::run(&plan, opts, &mut recorder, stop, tick_progress) {
                 Ok(o) => {

@@ -174,6 +174,123 @@ fn signal_name(sig: i32) -> &'static str {
     }
 }
 
+/// The zenoh bridge of a run opened to the network (`shoal run --listen`): not part of the
+/// lockstep, so not a `ChildProc`. It is started once the run's services exist, and stopped
+/// (stdin closed, then SIGKILL after `grace`) before the run's files are removed.
+pub(crate) struct BridgeProc {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    log: PathBuf,
+}
+
+/// The first word the bridge prints on stdout once it listens.
+pub(crate) const BRIDGE_LISTENING: &str = "listening";
+
+/// How long the bridge has to open its zenoh session and say it listens.
+const BRIDGE_STARTUP: Duration = Duration::from_secs(15);
+
+impl BridgeProc {
+    /// Start `shoal bridge --run RUN_ID --listen ENDPOINT` and wait until it listens; the error
+    /// is the bridge's own one-line reason (from `logs/bridge.log`).
+    pub(crate) fn start(
+        exe: &Path,
+        logs: &Path,
+        run_id: &str,
+        listen: &str,
+    ) -> Result<Self, String> {
+        use std::io::{BufRead, BufReader};
+        let log = logs.join("bridge.log");
+        let err = File::options()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .map_err(|e| format!("{}: {e}", log.display()))?;
+        let mut cmd = Command::new(exe);
+        cmd.args(["bridge", "--run", run_id, "--listen", listen])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::from(err))
+            .process_group(0);
+        // SAFETY: prctl is async-signal-safe; this runs between fork and exec in the child.
+        unsafe {
+            cmd.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        let mut child = cmd
+            .spawn()
+            .map_err(|e| format!("cannot start the zenoh bridge: {e}"))?;
+        let stdin = child.stdin.take();
+        let stdout = child.stdout.take();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut first = String::new();
+            if let Some(out) = stdout {
+                let _ = BufReader::new(out).read_line(&mut first);
+            }
+            let _ = tx.send(first);
+        });
+        let mut bridge = Self {
+            child,
+            stdin,
+            log: log.clone(),
+        };
+        match rx.recv_timeout(BRIDGE_STARTUP) {
+            Ok(line) if line.starts_with(BRIDGE_LISTENING) => Ok(bridge),
+            outcome => {
+                bridge.stop(Duration::ZERO);
+                let why = std::fs::read_to_string(&log)
+                    .ok()
+                    .and_then(|t| error_line(&t))
+                    .unwrap_or_else(|| match outcome {
+                        Err(_) => format!(
+                            "it did not listen within {:.0} s",
+                            BRIDGE_STARTUP.as_secs_f64()
+                        ),
+                        Ok(_) => "it ended without a word".into(),
+                    });
+                Err(format!(
+                    "the zenoh bridge could not listen on {listen}: {why}"
+                ))
+            }
+        }
+    }
+
+    /// Its pid: the pid of every join it made for a remote agent.
+    pub(crate) fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Its last `error:` line (why a remote agent's seat ended), if it wrote one.
+    pub(crate) fn last_error_line(&self) -> Option<String> {
+        let text = std::fs::read_to_string(&self.log).ok()?;
+        error_line(&text).filter(|l| l.starts_with("error:"))
+    }
+
+    /// Close its stdin (the run is over), give it `grace` to leave, then SIGKILL; always reaps.
+    pub(crate) fn stop(&mut self, grace: Duration) {
+        self.stdin = None;
+        let until = Instant::now() + grace;
+        while Instant::now() < until {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for BridgeProc {
+    fn drop(&mut self) {
+        self.stop(Duration::ZERO);
+    }
+}
+
 /// Ask every child to stop (SIGTERM), give them `grace` to exit, then SIGKILL and reap the rest.
 pub(crate) fn shut_down(children: &mut [ChildProc], grace: Duration) {
     for c in children.iter_mut() {

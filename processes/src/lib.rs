@@ -17,6 +17,8 @@ pub mod ipc;
 pub mod join;
 pub mod live;
 pub mod registry;
+#[cfg(feature = "zenoh")]
+pub mod remote;
 pub mod roles;
 mod supervisor;
 pub mod tap;

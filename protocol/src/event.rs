@@ -3,6 +3,8 @@
 //! writes them all. Fixed-size so the process engine can ship them over iceoryx2 like any other
 //! payload.
 
+use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
+
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -68,7 +70,7 @@ pub const DETAIL_LEN: usize = 40;
 
 /// One row of `events.csv`. Absent integer fields are −1, absent reals NaN, so the recorder can
 /// leave those cells empty.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("shoal::Event"))]
 #[repr(C)]
 pub struct Event {

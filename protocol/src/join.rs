@@ -6,6 +6,8 @@
 //! The request is small and frozen: `protocol_version` stays its first field in every version,
 //! so a joiner of another version is refused with a message rather than by a type mismatch.
 
+use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
+
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -35,7 +37,7 @@ pub const PATH_NOT_CARRIED: u32 = 4;
 
 /// The path the leader's reference follows (docs/scenario.md `[leader]`); `kind` says which
 /// fields are in use, the others are 0.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -89,7 +91,7 @@ impl LeaderPathWire {
 }
 
 /// A would-be agent asks to drive one vehicle of the run.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -120,7 +122,7 @@ pub const AGENT_DAFTC: u32 = 1;
 pub const AGENT_OPEN_LOOP: u32 = 2;
 
 /// One graph node's formation offset h_j (NED, m; the leader's is 0).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -137,7 +139,7 @@ pub struct FormationSlot {
 }
 
 /// One step of an open-loop τ schedule: from `tick` on, τ (native layout).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -152,7 +154,7 @@ pub struct TauStep {
 }
 
 /// A DAFTC follower's configuration, every enum as a code (docs/protocol.md §4).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -232,7 +234,7 @@ pub struct FollowerConfigWire {
 }
 
 /// The orchestrator's answer to a join: refused with a reason, or everything the agent needs.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),

@@ -2,6 +2,8 @@
 //! grants, the header of every per-tick slice, the agents' per-tick sample messages, start-up
 //! announcements, park words, live faults and `shoal inject`'s request and reply.
 
+use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
+
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -20,7 +22,9 @@ pub struct Grant {
 }
 
 /// The header of every per-tick slice message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, IntoBytes, FromBytes, Immutable, KnownLayout,
+)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -37,7 +41,7 @@ pub struct TickHeader {
 }
 
 /// An agent's sample message for tick k, sent every tick so the channel knows the agent is done.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),

@@ -7,6 +7,8 @@
 //! - **native** layout: the vehicle's own DOFs in order (`[x, y, ψ]` / `[u, v, r]` / `[X, Y, N]` for a
 //!   USV, all six for an AUV), padded with zeros to six entries. Used for plant state, τ, λ̂, b̂.
 
+use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
+
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -15,7 +17,7 @@ pub type Dof6 = [f64; 6];
 
 /// The leader reference as some node last heard it: η₀, η̇₀, η̈₀ at `t_origin` (full layout).
 /// Receivers extrapolate it to their own time with a second-order hold.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -57,7 +59,7 @@ impl LeaderEstimate {
 /// One triggered state sample (paper eq. 15–16): the sender's pose and inertial velocity at
 /// `t_sent`, full layout, plus the leader estimate it held at that instant so that leader
 /// information travels along the graph. The leader's own broadcasts use the same type.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -107,7 +109,7 @@ impl Hold {
 }
 
 /// A sample copy handed to one receiver at the first tick with t_k ≥ `arrival_t`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -127,7 +129,7 @@ pub struct Delivery {
 }
 
 /// A vehicle's plant state at t_k, native layout: η (pose) and ν (body velocity over ground).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -146,7 +148,7 @@ pub struct VehicleState {
 }
 
 /// What an agent reports about its controller each tick, for the recorder. Native layout.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -199,7 +201,7 @@ impl AgentTelemetry {
 }
 
 /// An agent's output for tick k: the command τ_k (native layout, held over [t_k, t_k+1)).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
@@ -221,7 +223,7 @@ pub struct Command {
 
 /// Everything the recorder needs about one vehicle at tick k: the state at t_k, the command τ_k
 /// and the actuator output τ_act,k applied over the tick, and the agent's telemetry.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),

@@ -292,18 +292,26 @@ class Agent:
     # -- running ---------------------------------------------------------------------------
 
     def run(self, run_id: Optional[str] = None, vehicle: Union[str, int] = "USV 2",
-            shoal: Optional[str] = None) -> int:
+            shoal: Optional[str] = None, connect: Optional[str] = None) -> int:
         """Join run `run_id` (the only one running when None) as the agent of `vehicle` (name
         or node id) and drive it to the end. Returns the exit status: 0 done, 2 bad input or
         join refused, 3 the run failed or ended early, 130 Ctrl-C or SIGTERM. Every failure is
-        one `error:` line on stderr; every port is dropped before it returns."""
+        one `error:` line on stderr; every port is dropped before it returns. With `connect`
+        (a zenoh endpoint such as `tcp/10.0.0.5:7447`) it joins over the network through the
+        bridge of a run started with `shoal run --listen` (`shoal.remote`; needs `run_id` and
+        the `eclipse-zenoh` package)."""
         previous = None
         try:
             previous = signal.signal(signal.SIGTERM, _raise_terminated)
         except ValueError:
             pass  # not the main thread: leave SIGTERM alone
         try:
-            self.serve(run_id, vehicle, shoal)
+            if connect is None:
+                self.serve(run_id, vehicle, shoal)
+            else:
+                from .remote import serve_remote
+
+                serve_remote(self, run_id, vehicle, connect)
             return 0
         except ShoalError as e:
             print(f"error: {e}", file=sys.stderr)
@@ -378,13 +386,19 @@ class Agent:
             time.sleep(0.01)
         if reply.status != p.JOIN_ACCEPTED:
             raise ShoalError(reply.message_text() or f"run {run.run_id} refused the join")
+        self._accept(reply, run, next((v.name for v in run.vehicles if v.id == reply.vehicle_id),
+                                      str(vehicle)))
+        return pending
+
+    def _accept(self, reply: p.JoinReply, run: Optional[Run], name: str) -> None:
+        """Take the vehicle an accepted join reply describes."""
         if reply.protocol_version != p.PROTOCOL_VERSION:
-            raise ShoalError(f"run {run.run_id} speaks protocol {reply.protocol_version}, "
+            raise ShoalError(f"the run speaks protocol {reply.protocol_version}, "
                              f"this agent {p.PROTOCOL_VERSION}")
         self.reply = reply
         self.run_info = run
         self.id = reply.vehicle_id
-        self.name = next((v.name for v in run.vehicles if v.id == self.id), str(vehicle))
+        self.name = name
         self.dof = reply.dof
         self.dt = reply.dt
         self.ticks = reply.ticks
@@ -396,7 +410,30 @@ class Agent:
         self._seq = 0
         if reply.message_len:
             self.log(reply.message_text())
-        return pending
+
+    def _outputs(self, k: int, state: p.VehicleState, inbox: List[p.Delivery]
+                 ) -> Tuple[p.Command, p.SampleMsg]:
+        """Tick k: `step` on the tick's inputs, as the command and the sample message the
+        agent owes the plant and the channel."""
+        self.tick = k
+        self._ingest(inbox)
+        t = k * self.dt
+        started = time.perf_counter_ns()
+        tau, sample = self._call_step(t, state, inbox)
+        compute_ns = min(time.perf_counter_ns() - started, 2**32 - 1)
+        command = p.Command(tick=k, id=self.id, compute_ns=compute_ns, tau=p.dof6(tau))
+        msg = p.SampleMsg(tick=k, sender=self.id)
+        if sample is not None:
+            # Kind 0 (no DAFTC telemetry); `triggered` and `sample_seq` still say the truth.
+            command.telemetry.triggered = 1
+            command.telemetry.sample_seq = self._seq
+            sample.sender = self.id
+            sample.seq = self._seq
+            sample.t_sent = t
+            msg.triggered = 1
+            msg.sample = sample
+            self._seq += 1
+        return command, msg
 
     def _drive(self, iox: Any, node: Any, ports: _Ports, run: Run, pending: Any) -> None:
         """Open the agent's ports, announce them, run the ticks, report done and linger."""
@@ -463,31 +500,14 @@ class Agent:
                 inbox = []
                 parker.wait(k, lambda: _take(deliveries, k, p.Delivery, inbox, "deliveries"),
                             deadline, gone, "deliveries")
-                self._ingest(inbox)
             own.clear()
             parker.wait(k, lambda: _take(states, k, p.VehicleState, own, "states",
                                          reply.vehicle_slot),
                         deadline, gone, "states")
-            t = k * reply.dt
-            started = time.perf_counter_ns()
-            tau, sample = self._call_step(t, own[0], inbox)
-            compute_ns = min(time.perf_counter_ns() - started, 2**32 - 1)
-            command = p.Command(tick=k, id=self.id, compute_ns=compute_ns, tau=p.dof6(tau))
-            if sample is not None:
-                # Kind 0 (no DAFTC telemetry); `triggered` and `sample_seq` still say the truth.
-                command.telemetry.triggered = 1
-                command.telemetry.sample_seq = self._seq
+            command, msg = self._outputs(k, own[0], inbox)
             commands.send_copy(command)
             wake_plant.notify()
             if samples is not None:
-                msg = p.SampleMsg(tick=k, sender=self.id)
-                if sample is not None:
-                    sample.sender = self.id
-                    sample.seq = self._seq
-                    sample.t_sent = t
-                    msg.triggered = 1
-                    msg.sample = sample
-                    self._seq += 1
                 samples.send_copy(msg)
                 wake_channel.notify()
         if stop < reply.ticks:

@@ -351,3 +351,54 @@ pub fn eventually(deadline: Duration, mut cond: impl FnMut() -> bool) -> bool {
     }
     cond()
 }
+
+/// `python3 ARGS` with the checkout's client package first on the path.
+pub fn python(args: &[&str]) -> Command {
+    let mut c = Command::new("python3");
+    c.args(args)
+        .env("PYTHONPATH", repo_path("python"))
+        // No __pycache__ folders in the checkout.
+        .env("PYTHONDONTWRITEBYTECODE", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    c
+}
+
+/// x and y of every vehicle at every tick of a run's trajectory.csv.
+pub fn trajectory_xy(dir: &Path) -> std::collections::BTreeMap<(u64, u32), (f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).expect("trajectory.csv");
+    let mut out = std::collections::BTreeMap::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let t: f64 = f[0].parse().expect("t");
+        let id: u32 = f[1].parse().expect("id");
+        let xy = (f[2].parse().expect("x"), f[3].parse().expect("y"));
+        out.insert(((t / 0.01).round() as u64, id), xy);
+    }
+    out
+}
+
+/// Three followers in a line, 20 s, every tick recorded.
+pub fn every_tick_scenario(dir: &Path) -> std::path::PathBuf {
+    let mut s = String::from(
+        "name = \"line-3\"\nseed = 1\ndt_s = 0.01\nduration_s = 20.0\n\n\
+         [metrics]\nwindow_s = [0.0, 20.0]\n\n[output]\nrecord_every = 1\n\n\
+         [control]\nreference = \"leader\"\n\n",
+    );
+    for (id, kind, model, z) in [
+        (1, "usv", "otter", 0.0),
+        (2, "auv", "remus100", 15.0),
+        (3, "usv", "otter", 0.0),
+    ] {
+        s.push_str(&format!(
+            "[[vehicle]]\nid = {id}\nname = \"{} {id}\"\nkind = \"{kind}\"\nmodel = \"{model}\"\n\
+             offset_ned_m = [-20.0, {:?}, {z:?}]\nspread_m = 5.0\n\n",
+            kind.to_uppercase(),
+            20.0 * (id as f64 - 2.0)
+        ));
+    }
+    let path = dir.join("line-3.toml");
+    std::fs::write(&path, s).expect("scenario");
+    path
+}

@@ -6,13 +6,12 @@
 //! The package runs from the checkout (`PYTHONPATH=python`); `.ci/run` installs the bindings
 //! (`iceoryx2==0.10.0`).
 
-use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use shoal_tests::{
-    Background, eventually, metrics, repo_path, send_signal, shoal, shoal_bin, wait_or_kill,
+    Background, eventually, every_tick_scenario, metrics, python, send_signal, shoal, shoal_bin,
+    trajectory_xy, wait_or_kill,
 };
 
 /// The run's entry in `shoal ps --json`, once its recorder has passed tick 0 (its services exist).
@@ -31,19 +30,6 @@ fn wait_until_running(run_id: &str) {
     );
 }
 
-/// `python3 ARGS` with the checkout's client package first on the path.
-fn python(args: &[&str]) -> Command {
-    let mut c = Command::new("python3");
-    c.args(args)
-        .env("PYTHONPATH", repo_path("python"))
-        // No __pycache__ folders in the checkout.
-        .env("PYTHONDONTWRITEBYTECODE", "1")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    c
-}
-
 /// A Python tap on `service` of run `run_id` that attaches, prints `attached` and never reads.
 fn held_tap(run_id: &str, service: &str) -> std::process::Child {
     let script = "import sys, time\nfrom shoal import Tap, attach\n\
@@ -52,20 +38,6 @@ fn held_tap(run_id: &str, service: &str) -> std::process::Child {
     python(&["-c", script, run_id, service])
         .spawn()
         .expect("python3")
-}
-
-/// x and y of every vehicle at every tick of a run's trajectory.csv.
-fn trajectory_xy(dir: &Path) -> BTreeMap<(u64, u32), (f64, f64)> {
-    let text = std::fs::read_to_string(dir.join("trajectory.csv")).expect("trajectory.csv");
-    let mut out = BTreeMap::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let t: f64 = f[0].parse().expect("t");
-        let id: u32 = f[1].parse().expect("id");
-        let xy = (f[2].parse().expect("x"), f[3].parse().expect("y"));
-        out.insert(((t / 0.01).round() as u64, id), xy);
-    }
-    out
 }
 
 #[test]
@@ -194,30 +166,6 @@ fn a_tap_that_never_reads_leaves_the_trace_as_it_was() {
     let (a, b) = (metrics(&tapped), metrics(&alone));
     assert_eq!(a["trace_digest"], b["trace_digest"]);
     assert_eq!(a["channel_digest"], b["channel_digest"]);
-}
-
-/// Three followers in a line, 20 s, every tick recorded.
-fn every_tick_scenario(dir: &Path) -> std::path::PathBuf {
-    let mut s = String::from(
-        "name = \"line-3\"\nseed = 1\ndt_s = 0.01\nduration_s = 20.0\n\n\
-         [metrics]\nwindow_s = [0.0, 20.0]\n\n[output]\nrecord_every = 1\n\n\
-         [control]\nreference = \"leader\"\n\n",
-    );
-    for (id, kind, model, z) in [
-        (1, "usv", "otter", 0.0),
-        (2, "auv", "remus100", 15.0),
-        (3, "usv", "otter", 0.0),
-    ] {
-        s.push_str(&format!(
-            "[[vehicle]]\nid = {id}\nname = \"{} {id}\"\nkind = \"{kind}\"\nmodel = \"{model}\"\n\
-             offset_ned_m = [-20.0, {:?}, {z:?}]\nspread_m = 5.0\n\n",
-            kind.to_uppercase(),
-            20.0 * (id as f64 - 2.0)
-        ));
-    }
-    let path = dir.join("line-3.toml");
-    std::fs::write(&path, s).expect("scenario");
-    path
 }
 
 #[test]

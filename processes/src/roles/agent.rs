@@ -5,7 +5,7 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::Node;
-use shoal_agents::{AgentError, AgentSpec};
+use shoal_agents::{AgentError, AgentOutput, AgentSpec};
 use shoal_protocol::lockstep::SampleMsg;
 use shoal_protocol::{Command, Delivery, LeaderEstimate, StateSample, VehicleState, names};
 
@@ -50,7 +50,16 @@ pub(crate) enum AgentNodeError {
     Ipc(#[from] IpcError),
     #[error(transparent)]
     Wait(#[from] WaitError),
+    /// A step computed elsewhere (a remote agent over zenoh) did not come.
+    #[cfg(feature = "zenoh")]
+    #[error("{0}")]
+    Remote(String),
 }
+
+/// One tick of the vehicle's controller: (k, its own state, the deliveries of tick k) → its
+/// output. The built-in agent, or a proxy for one that runs on another host.
+pub(crate) type Step<'a> =
+    dyn FnMut(u64, Option<&VehicleState>, &[Delivery]) -> Result<AgentOutput, AgentNodeError> + 'a;
 
 /// How the agent's run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,9 +79,25 @@ pub(crate) fn run(
     args: AgentNodeArgs,
     abandoned: &dyn Fn() -> bool,
 ) -> Result<AgentEnd, AgentNodeError> {
+    let mut agent = args.spec.build();
+    run_with(
+        node,
+        args,
+        &mut |k, own, inbox| Ok(agent.step(k, own, inbox)?),
+        abandoned,
+    )
+}
+
+/// The agent shell around any `step`: the same waits, ports and end of run whoever computes
+/// the tick.
+pub(crate) fn run_with(
+    node: &Node<Svc>,
+    args: AgentNodeArgs,
+    step: &mut Step<'_>,
+    abandoned: &dyn Fn() -> bool,
+) -> Result<AgentEnd, AgentNodeError> {
     let id = args.spec.id();
     let who = names::agent(id);
-    let mut agent = args.spec.build();
 
     let states = ipc::open_ticked::<VehicleState>(node, names::STATES)?;
     let states_sub = ipc::subscriber(&states, "states subscriber")?;
@@ -175,7 +200,7 @@ pub(crate) fn run(
         })?;
 
         let t0 = Instant::now();
-        let out = agent.step(k, own.as_ref(), &inbox)?;
+        let out = step(k, own.as_ref(), &inbox)?;
         let compute_ns = t0.elapsed().as_nanos().min(u32::MAX as u128) as u32;
         if let (Some(p), Some(w)) = (&commands_pub, plant.as_mut()) {
             p.send_copy(Command {

@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-mod agent;
+pub(crate) mod agent;
 mod channel;
 mod plant;
 
@@ -60,10 +60,10 @@ const STARTUP_DEADLINE: Duration = Duration::from_secs(60);
 /// How long `shoal agent --join` waits for a run it was given to show up in the registry.
 const REGISTER_PATIENCE: Duration = Duration::from_secs(5);
 /// How long an agent waits for the run's join service and its answer.
-const JOIN_PATIENCE: Duration = Duration::from_secs(30);
+pub(crate) const JOIN_PATIENCE: Duration = Duration::from_secs(30);
 
 /// What the agent shell runs, from a granted join.
-fn agent_args(
+pub(crate) fn agent_args(
     joined: &crate::join::Joined,
     wait: WaitStrategy,
     mute_at: Option<u64>,

@@ -16,7 +16,7 @@ use shoal_protocol::lockstep::{
 };
 use shoal_protocol::{ScheduledFault, names};
 
-use crate::children::{ChildProc, shut_down};
+use crate::children::{BridgeProc, ChildProc, shut_down};
 use crate::control::{ChildInit, ChildRole};
 use crate::ipc::{self, IpcError, ParkWatch, RunLayout, RunServices, Svc, Waker};
 use crate::join::{Holder, JoinDesk, Verdict as JoinVerdict};
@@ -74,6 +74,9 @@ pub struct ProcessOptions<'a> {
     pub intake: Option<&'a mut dyn FaultIntake>,
     /// Vehicles driven from outside the run, and how long the run waits for them.
     pub external: ExternalAgents,
+    /// A zenoh endpoint to open the run to (`shoal run --listen`; needs the `zenoh` feature):
+    /// the run starts its bridge there.
+    pub listen: Option<String>,
 }
 
 /// Vehicles whose agent the run does not start: an agent from outside joins for each
@@ -195,6 +198,8 @@ struct Supervisor<'a> {
     /// The vehicles driven from outside.
     externals: Vec<External>,
     tick_timeout: Duration,
+    /// The zenoh bridge of a run opened to the network: it joins for every remote agent.
+    bridge: Option<BridgeProc>,
 }
 
 impl Supervisor<'_> {
@@ -271,10 +276,19 @@ impl Supervisor<'_> {
         self.externals.iter().find_map(|x| {
             let pid = x.pid?;
             (!x.said_done && !registry::pid_alive(pid)).then(|| {
-                format!(
-                    "the external agent of {} (pid {pid}) is gone at t = {t:.2} s: its process ended",
-                    self.vehicle_name(x.id)
-                )
+                let name = self.vehicle_name(x.id);
+                match &self.bridge {
+                    Some(b) if b.pid() == pid => format!(
+                        "the remote agent of {name} (through the zenoh bridge, pid {pid}) is gone at t = {t:.2} s: {}",
+                        b.last_error_line().map_or_else(
+                            || "the bridge ended".into(),
+                            |l| l.trim_start_matches("error: ").trim_start_matches(&format!("{name}: ")).to_string()
+                        )
+                    ),
+                    _ => format!(
+                        "the external agent of {name} (pid {pid}) is gone at t = {t:.2} s: its process ended"
+                    ),
+                }
             })
         })
     }
@@ -291,11 +305,17 @@ impl Supervisor<'_> {
                     .of(ChildRole::Agent { id: x.id })
                     .and_then(ParkWatch::parked)
                     .map_or_else(String::new, |k| format!(", parked for tick {k}"));
-                format!(
-                    "the external agent of {} (pid {}{parked})",
-                    self.vehicle_name(x.id),
-                    x.pid.map_or_else(|| "?".into(), |p| p.to_string())
-                )
+                let pid = x.pid.map_or_else(|| "?".into(), |p| p.to_string());
+                match (&self.bridge, x.pid) {
+                    (Some(b), Some(p)) if b.pid() == p => format!(
+                        "the remote agent of {} (through the zenoh bridge, pid {pid}{parked})",
+                        self.vehicle_name(x.id)
+                    ),
+                    _ => format!(
+                        "the external agent of {} (pid {pid}{parked})",
+                        self.vehicle_name(x.id)
+                    ),
+                }
             })
             .collect()
     }
@@ -613,7 +633,14 @@ pub fn run(
                 })
                 .collect(),
             tick_timeout: opts.external.tick_timeout,
+            bridge: None,
         };
+        if let Some(listen) = &opts.listen {
+            sup.bridge = Some(
+                BridgeProc::start(&sup.exe, &logs, &run_id, listen)
+                    .map_err(ProcessError::Failed)?,
+            );
+        }
         let outcome = drive(
             &node,
             &services,
@@ -625,6 +652,11 @@ pub fn run(
             entry,
             &mut progress,
         );
+        if let Some(bridge) = sup.bridge.as_mut() {
+            // Its joins end with the desk; it goes once its stdin closes.
+            sup.desk.close();
+            bridge.stop(Duration::from_secs(1));
+        }
         sup.release_externals(Duration::from_secs(1));
         shut_down(&mut sup.children, Duration::from_millis(300));
         drop(services);

@@ -248,6 +248,7 @@ fn run_once(
                 taps: shoal_processes::ipc::DEFAULT_TAPS,
                 intake: None,
                 external: Default::default(),
+                listen: None,
             };
             match shoal_processes::run(plan, opts, &mut rec, stop, |_| {}) {
                 Ok(o) => (o.outcome.ticks, o.outcome.wall_s, o.outcome.final_states),

@@ -838,6 +838,7 @@ pub(crate) fn process_once_as(
         taps: shoal_processes::ipc::DEFAULT_TAPS,
         intake: None,
         external,
+        listen: None,
     };
     let outcome = match shoal_processes::run(plan, opts, &mut rec, stop, |_| {}) {
         Ok(o) => o,

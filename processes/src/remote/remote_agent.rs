@@ -1,0 +1,155 @@
+//! `shoal agent --join RUN_ID --vehicle NAME --connect ENDPOINT`: the built-in agent of one
+//! external vehicle, on a host that shares nothing with the run but a zenoh endpoint. It joins
+//! through the run's bridge (the same `JoinRequest` and `JoinReply` as over iceoryx2), then
+//! answers every tick's inputs with the step of the agent the reply describes.
+
+use std::time::{Duration, Instant};
+
+use shoal_agents::AgentSpec;
+use shoal_protocol::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+use zerocopy::{FromBytes, IntoBytes};
+
+use super::{
+    BRIDGE_ALIVE, JOIN_KEY, POLL, agent_alive_key, command_key, key, open_session, tick_key, wire,
+    zerr,
+};
+
+/// How long the agent tries to reach the endpoint.
+const CONNECT_PATIENCE: Duration = Duration::from_secs(10);
+/// How long the join waits for the bridge's answer (the bridge itself waits up to 30 s for the
+/// run's).
+const JOIN_PATIENCE: Duration = Duration::from_secs(40);
+/// After its last tick the agent stays until the run's bridge goes, at most this long, so that
+/// its last command is not lost with its session.
+const LINGER: Duration = Duration::from_secs(10);
+
+/// Returns the exit code: 0 done, 2 no such run at the endpoint or refused, 3 failed.
+pub fn main(run_id: &str, vehicle: &str, connect: &str, version: u32) -> u8 {
+    match drive(run_id, vehicle, connect, version) {
+        Ok(()) => 0,
+        Err((code, e)) => {
+            eprintln!("error: {vehicle}: {e}");
+            code
+        }
+    }
+}
+
+fn drive(run_id: &str, vehicle: &str, connect: &str, version: u32) -> Result<(), (u8, String)> {
+    let fail = |e: super::ZenohError| (3, e.to_string());
+    // A run that was just started opens its bridge a moment after it prints its id.
+    let until = Instant::now() + CONNECT_PATIENCE;
+    let session = loop {
+        match open_session(None, Some(connect)) {
+            Ok(s) => break s,
+            Err(_) if Instant::now() < until => std::thread::sleep(Duration::from_millis(100)),
+            Err(e) => {
+                return Err((
+                    2,
+                    format!(
+                        "nothing answers at {connect} within {:.0} s ({e})",
+                        CONNECT_PATIENCE.as_secs_f64()
+                    ),
+                ));
+            }
+        }
+    };
+    let request = JoinRequest::new(version, std::process::id(), 0, vehicle);
+    let replies = session
+        .get(key(run_id, JOIN_KEY))
+        .payload(request.as_bytes().to_vec())
+        .timeout(JOIN_PATIENCE)
+        .wait()
+        .map_err(|e| fail(zerr("sending the join")(e)))?;
+    let Ok(answer) = replies.recv() else {
+        return Err((
+            2,
+            format!(
+                "no run {run_id} answers at {connect} (is it running with --listen {connect}?)"
+            ),
+        ));
+    };
+    let sample = answer
+        .into_result()
+        .map_err(|e| (3, format!("the join failed: {e:?}")))?;
+    let bytes = sample.payload().to_bytes();
+    let reply = JoinReply::read_from_bytes(&bytes).map_err(|_| {
+        (
+            3,
+            format!(
+                "the join reply has {} bytes, not {}",
+                bytes.len(),
+                size_of::<JoinReply>()
+            ),
+        )
+    })?;
+    if reply.status != JOIN_ACCEPTED {
+        return Err((2, format!("the run refused the join: {}", reply.message())));
+    }
+    let spec = AgentSpec::from_join(&reply).map_err(|e| (3, format!("the join reply: {e}")))?;
+    eprintln!("{vehicle}: {} (over zenoh, {connect})", reply.message());
+    let id = spec.id();
+    let mut agent = spec.build();
+
+    let ticks = session
+        .declare_subscriber(tick_key(run_id, id))
+        .wait()
+        .map_err(|e| fail(zerr("declaring the tick subscriber")(e)))?;
+    let commands = session
+        .declare_publisher(command_key(run_id, id))
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| fail(zerr("declaring the command publisher")(e)))?;
+    let bridge = session
+        .liveliness()
+        .declare_subscriber(key(run_id, BRIDGE_ALIVE))
+        .history(true)
+        .wait()
+        .map_err(|e| fail(zerr("watching the run's bridge")(e)))?;
+    // Declared last: the bridge starts the ticks once it sees it, and our subscriber is up.
+    let _alive = session
+        .liveliness()
+        .declare_token(agent_alive_key(run_id, id))
+        .wait()
+        .map_err(|e| fail(zerr("declaring the agent's liveliness")(e)))?;
+
+    let bridge_gone = || {
+        let mut gone = false;
+        while let Ok(Some(s)) = bridge.try_recv() {
+            gone = s.kind() == SampleKind::Delete;
+        }
+        gone
+    };
+    let mut next = reply.start_tick;
+    while next < reply.ticks {
+        match ticks.recv_timeout(POLL) {
+            Ok(Some(sample)) => {
+                let (k, own, inbox) =
+                    wire::decode_in(&sample.payload().to_bytes()).map_err(|e| (3, e))?;
+                let t0 = Instant::now();
+                let out = agent
+                    .step(k, own.as_ref(), &inbox)
+                    .map_err(|e| (3, e.to_string()))?;
+                let compute_ns = t0.elapsed().as_nanos().min(u32::MAX as u128) as u32;
+                commands
+                    .put(wire::encode_out(k, id, compute_ns, &out))
+                    .wait()
+                    .map_err(|e| fail(zerr("sending a command")(e)))?;
+                next = k + 1;
+            }
+            Ok(None) => {
+                if bridge_gone() {
+                    return Err((3, format!("the run's bridge left at tick {next}")));
+                }
+            }
+            Err(e) => return Err(fail(zerr("receiving a tick")(e))),
+        }
+    }
+    let until = Instant::now() + LINGER;
+    while Instant::now() < until && !bridge_gone() {
+        std::thread::sleep(POLL);
+    }
+    Ok(())
+}
