@@ -137,12 +137,15 @@ def main() -> int:
     ap.add_argument("--connect", default=None,
                     help="join over zenoh through the bridge of a run started with --listen, "
                          "e.g. tcp/10.0.0.5:7447 (needs the run id and eclipse-zenoh)")
+    ap.add_argument("--secret", default=None,
+                    help="with --connect: the vehicle's secret, as the run printed it")
     args = ap.parse_args()
     if args.threshold is not None and not args.threshold > 0:
         print("error: --threshold must be positive", file=sys.stderr)
         return 2
     vehicle = int(args.vehicle) if args.vehicle.isdigit() else args.vehicle
-    return PdFollower(args.threshold).run(args.run_id, vehicle, args.shoal, args.connect)
+    return PdFollower(args.threshold).run(args.run_id, vehicle, args.shoal, args.connect,
+                                          args.secret)
 
 
 if __name__ == "__main__":

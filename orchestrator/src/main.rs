@@ -215,8 +215,11 @@ enum Command {
         run: Option<String>,
         /// Join over zenoh through the run's bridge at ENDPOINT (a run started with --listen;
         /// a build with the `zenoh` feature) instead of over this machine's shared memory.
-        #[arg(long, value_name = "ENDPOINT", requires = "join")]
+        #[arg(long, value_name = "ENDPOINT", requires_all = ["join", "secret"])]
         connect: Option<String>,
+        /// With --connect: the vehicle's secret, as the run printed it (vehicle-<id>:<password>).
+        #[arg(long, value_name = "SECRET", requires = "connect")]
+        secret: Option<String>,
         /// Test hook: the protocol version the join claims.
         #[arg(long, hide = true, default_value_t = shoal_protocol::PROTOCOL_VERSION)]
         protocol_version: u32,
@@ -228,6 +231,8 @@ enum Command {
         run: String,
         #[arg(long)]
         listen: String,
+        #[arg(long)]
+        users: PathBuf,
     },
     /// The paper-vs-Shoal study over many seeds (Table 2 as mean ± sd, every trigger and hold,
     /// a DETM parameter sweep, probes): writes docs/reproduction.md.
@@ -413,7 +418,7 @@ fn main() -> ExitCode {
             ExitCode::from(crate::live::inject_main(&run_id, &fault))
         }
         Command::Plant { run } => ExitCode::from(roles::main("plant", ChildRole::Plant, &run)),
-        Command::Bridge { run, listen } => bridge(&run, &listen),
+        Command::Bridge { run, listen, users } => bridge(&run, &listen, &users),
         Command::Channel { run } => {
             ExitCode::from(roles::main("channel", ChildRole::Channel, &run))
         }
@@ -423,11 +428,14 @@ fn main() -> ExitCode {
             id,
             run,
             connect,
+            secret,
             protocol_version,
         } => match (join, vehicle, id, run) {
-            (Some(run_id), Some(vehicle), _, _) => match connect {
-                None => ExitCode::from(roles::join_main(&run_id, &vehicle, protocol_version)),
-                Some(endpoint) => remote_join(&run_id, &vehicle, &endpoint, protocol_version),
+            (Some(run_id), Some(vehicle), _, _) => match (connect, secret) {
+                (Some(endpoint), Some(secret)) => {
+                    remote_join(&run_id, &vehicle, &endpoint, &secret, protocol_version)
+                }
+                _ => ExitCode::from(roles::join_main(&run_id, &vehicle, protocol_version)),
             },
             (_, _, Some(id), Some(run)) => {
                 ExitCode::from(roles::main("agent", ChildRole::Agent { id }, &run))
@@ -529,9 +537,19 @@ fn main() -> ExitCode {
                 report: !no_report,
                 live,
                 wait_viewer,
+                listen: match listen {
+                    None => None,
+                    Some(endpoint) => {
+                        match shoal_processes::access::Listen::new(&endpoint, &external.ids) {
+                            Ok(l) => Some(l),
+                            Err(e) => {
+                                return invalid(format!("--listen: drawing its secrets: {e}"));
+                            }
+                        }
+                    }
+                },
                 taps,
                 external,
-                listen,
             };
             run_command(req)
         }
@@ -606,17 +624,21 @@ fn run_command(req: RunRequest) -> ExitCode {
         }
     };
     out!("run {run_id}");
-    if let Some(endpoint) = &req.listen {
-        out!("listen: zenoh on {endpoint}, keys shoal/{run_id}/…");
+    if let Some(l) = &req.listen {
+        out!(
+            "listen: zenoh on {}, keys shoal/{run_id}/…; taps connect with the secret {}",
+            l.endpoint,
+            l.tap
+        );
     }
-    let connect = req
-        .listen
-        .as_ref()
-        .map_or_else(String::new, |e| format!(" --connect {e}"));
     for id in &req.external.ids {
         if let Some(v) = req.scenario.vehicles.iter().find(|v| v.id == *id) {
+            let remote = match req.listen.as_ref().and_then(|l| Some((l, l.vehicle(*id)?))) {
+                Some((l, secret)) => format!(" --connect {} --secret {secret}", l.endpoint),
+                None => String::new(),
+            };
             out!(
-                "attach: {} is driven from outside; start its agent with: shoal agent --join {run_id} --vehicle {:?}{connect}",
+                "attach: {} is driven from outside; start its agent with: shoal agent --join {run_id} --vehicle {:?}{remote}",
                 v.name,
                 v.name
             );
@@ -1026,23 +1048,35 @@ const WITHOUT_ZENOH: &str = "this shoal was built without the zenoh feature: bui
                              `cargo build --release --features zenoh`";
 
 #[cfg(feature = "zenoh")]
-fn bridge(run_id: &str, listen: &str) -> ExitCode {
-    ExitCode::from(shoal_processes::remote::bridge::main(run_id, listen))
+fn bridge(run_id: &str, listen: &str, users: &std::path::Path) -> ExitCode {
+    ExitCode::from(shoal_processes::remote::bridge::main(run_id, listen, users))
 }
 
 #[cfg(not(feature = "zenoh"))]
-fn bridge(_run_id: &str, _listen: &str) -> ExitCode {
+fn bridge(_run_id: &str, _listen: &str, _users: &std::path::Path) -> ExitCode {
     invalid(WITHOUT_ZENOH)
 }
 
 #[cfg(feature = "zenoh")]
-fn remote_join(run_id: &str, vehicle: &str, endpoint: &str, version: u32) -> ExitCode {
+fn remote_join(
+    run_id: &str,
+    vehicle: &str,
+    endpoint: &str,
+    secret: &str,
+    version: u32,
+) -> ExitCode {
     ExitCode::from(shoal_processes::remote::remote_agent::main(
-        run_id, vehicle, endpoint, version,
+        run_id, vehicle, endpoint, secret, version,
     ))
 }
 
 #[cfg(not(feature = "zenoh"))]
-fn remote_join(_run_id: &str, _vehicle: &str, _endpoint: &str, _version: u32) -> ExitCode {
+fn remote_join(
+    _run_id: &str,
+    _vehicle: &str,
+    _endpoint: &str,
+    _secret: &str,
+    _version: u32,
+) -> ExitCode {
     invalid(WITHOUT_ZENOH)
 }

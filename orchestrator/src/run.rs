@@ -59,8 +59,8 @@ pub(crate) struct RunRequest {
     pub taps: usize,
     /// `--external` and the scenario's external vehicles, with their timeouts.
     pub external: shoal_processes::ExternalAgents,
-    /// `--listen`: the zenoh endpoint the run's bridge listens on.
-    pub listen: Option<String>,
+    /// `--listen`: the zenoh endpoint the run's bridge listens on, and its secrets.
+    pub listen: Option<shoal_processes::access::Listen>,
 }
 
 /// How a run ended, mapped to the exit code by `main`.

@@ -190,13 +190,32 @@ pub(crate) const BRIDGE_LISTENING: &str = "listening";
 const BRIDGE_STARTUP: Duration = Duration::from_secs(15);
 
 impl BridgeProc {
-    /// Start `shoal bridge --run RUN_ID --listen ENDPOINT` and wait until it listens; the error
+    /// Start `shoal bridge --run RUN_ID --listen ENDPOINT --users FILE` and wait until it listens; the error
     /// is the bridge's own one-line reason (from `logs/bridge.log`).
     pub(crate) fn start(
         exe: &Path,
         logs: &Path,
         run_id: &str,
+        access: &crate::access::Listen,
+    ) -> Result<Self, String> {
+        // zenoh reads its user dictionary from a file: ours alone, and gone once the bridge
+        // has opened its session (or failed to).
+        let users = crate::registry::registry_dir().join(format!("{run_id}.zenoh-users"));
+        let _ = std::fs::remove_file(&users);
+        access
+            .write_users(&users)
+            .map_err(|e| format!("{}: {e}", users.display()))?;
+        let started = Self::spawn(exe, logs, run_id, &access.endpoint, &users);
+        let _ = std::fs::remove_file(&users);
+        started
+    }
+
+    fn spawn(
+        exe: &Path,
+        logs: &Path,
+        run_id: &str,
         listen: &str,
+        users: &Path,
     ) -> Result<Self, String> {
         use std::io::{BufRead, BufReader};
         let log = logs.join("bridge.log");
@@ -206,7 +225,8 @@ impl BridgeProc {
             .open(&log)
             .map_err(|e| format!("{}: {e}", log.display()))?;
         let mut cmd = Command::new(exe);
-        cmd.args(["bridge", "--run", run_id, "--listen", listen])
+        cmd.args(["bridge", "--run", run_id, "--listen", listen, "--users"])
+            .arg(users)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::from(err))

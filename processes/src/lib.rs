@@ -9,6 +9,7 @@
 //! The cores themselves (`shoal-plant`, `shoal-channel`, `shoal-agents`) know nothing of this
 //! crate; the trace is bit-identical to the inline engine's.
 
+pub mod access;
 pub mod affinity;
 pub mod capacity;
 mod children;

@@ -292,14 +292,15 @@ class Agent:
     # -- running ---------------------------------------------------------------------------
 
     def run(self, run_id: Optional[str] = None, vehicle: Union[str, int] = "USV 2",
-            shoal: Optional[str] = None, connect: Optional[str] = None) -> int:
+            shoal: Optional[str] = None, connect: Optional[str] = None,
+            secret: Optional[str] = None) -> int:
         """Join run `run_id` (the only one running when None) as the agent of `vehicle` (name
         or node id) and drive it to the end. Returns the exit status: 0 done, 2 bad input or
         join refused, 3 the run failed or ended early, 130 Ctrl-C or SIGTERM. Every failure is
         one `error:` line on stderr; every port is dropped before it returns. With `connect`
         (a zenoh endpoint such as `tcp/10.0.0.5:7447`) it joins over the network through the
         bridge of a run started with `shoal run --listen` (`shoal.remote`; needs `run_id` and
-        the `eclipse-zenoh` package)."""
+        the `eclipse-zenoh` package) with the vehicle's `secret` as the run printed it."""
         previous = None
         try:
             previous = signal.signal(signal.SIGTERM, _raise_terminated)
@@ -311,7 +312,7 @@ class Agent:
             else:
                 from .remote import serve_remote
 
-                serve_remote(self, run_id, vehicle, connect)
+                serve_remote(self, run_id, vehicle, connect, secret)
             return 0
         except ShoalError as e:
             print(f"error: {e}", file=sys.stderr)

@@ -2,11 +2,12 @@
 host that reaches the endpoint, over zenoh (PyPI `eclipse-zenoh`): taps, and agents.
 
     from shoal.remote import ZenohTap
-    with ZenohTap("3fa2c0d1", "tcp/10.0.0.5:7447", "records") as tap:
+    with ZenohTap("3fa2c0d1", "tcp/10.0.0.5:7447", "tap:<as printed>", "records") as tap:
         for msg in tap:                       # until the run ends
             print(msg.tick, msg.items[0].state.eta[0])
 
-    PdFollower().run("3fa2c0d1", "USV 2", connect="tcp/10.0.0.5:7447")   # an Agent, remotely
+    PdFollower().run("3fa2c0d1", "USV 2", connect="tcp/10.0.0.5:7447",
+                     secret="vehicle-2:<as printed>")                       # an Agent, remotely
 
 The run's bridge republishes `states`, `records` and `channel-events` under
 `shoal/<run id>/<service>`, each message the bytes of its iceoryx2 message: the `TickHeader`,
@@ -16,8 +17,12 @@ cannot take, so a slow reader misses ticks (`missed` counts them). An agent join
 `JoinReply`; then every tick's inputs come on `shoal/<run id>/agent/<id>/tick` and it answers
 on `…/command` (§8.3).
 
-As a command, `python3 -m shoal.remote RUN_ID --connect ENDPOINT [--records] [--precise]
-[--ticks N]` prints the lines `python3 -m shoal.tap` prints and ends when the run ends (exit
+Nobody gets in without a secret the run printed (`shoal run --listen` draws one for the taps and
+one per external vehicle): the taps' user may only subscribe to the tapped services, a
+vehicle's user only join as that vehicle and carry its own ticks.
+
+As a command, `python3 -m shoal.remote RUN_ID --connect ENDPOINT --secret tap:… [--records]
+[--precise] [--ticks N]` prints the lines `python3 -m shoal.tap` prints and ends when the run ends (exit
 0), after `--ticks` messages, or on Ctrl-C (130). One-line errors, exit 2.
 """
 
@@ -73,10 +78,23 @@ def key(run_id: str, rest: str) -> str:
     return f"shoal/{run_id}/{rest}"
 
 
-def open_session(connect: str) -> Any:
-    """A zenoh client session to `connect` only (no scouting), retried for a while."""
+def credential(secret: str) -> tuple:
+    """(user, password) of a secret as the run prints it (`user:password`)."""
+    user, _, password = secret.partition(":")
+    if not user or not password:
+        raise ShoalError(f"{secret!r} is not a secret of the form user:password "
+                         "(the run prints them)")
+    return user, password
+
+
+def open_session(connect: str, secret: str) -> Any:
+    """A zenoh client session to `connect` only (no scouting) as the user of `secret`,
+    retried for a while."""
     zenoh = _zenoh()
+    user, password = credential(secret)
     cfg = zenoh.Config()
+    cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+    cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
     cfg.insert_json5("mode", json.dumps("client"))
     cfg.insert_json5("connect/endpoints", json.dumps([connect]))
     cfg.insert_json5("connect/exit_on_failure", "true")
@@ -88,8 +106,10 @@ def open_session(connect: str) -> Any:
             return zenoh.open(cfg)
         except Exception as e:  # zenoh raises its own ZError
             if time.monotonic() > until:
-                raise ShoalError(f"nothing answers at {connect} within "
-                                 f"{CONNECT_PATIENCE_S:.0f} s ({e})") from e
+                reason = str(e).split(" at /")[0]
+                raise ShoalError(f"no session at {connect} within {CONNECT_PATIENCE_S:.0f} s: "
+                                 f"nothing listens there, or it refused the secret ({reason})"
+                                 ) from e
             time.sleep(0.1)
 
 
@@ -134,9 +154,10 @@ class _Liveliness:
 
 class ZenohTap:
     """A subscriber on one of a remote run's tapped services (`states`, `records`,
-    `channel-events`) through its bridge at `connect`."""
+    `channel-events`) through its bridge at `connect`, logged in with the taps' `secret` (the
+    run prints it)."""
 
-    def __init__(self, run_id: str, connect: str, service: str = "states",
+    def __init__(self, run_id: str, connect: str, secret: str, service: str = "states",
                  dt: float = 0.01) -> None:
         if service not in SERVICES:
             raise ShoalError(f"the bridge carries {', '.join(SERVICES)}, not {service!r}")
@@ -144,7 +165,7 @@ class ZenohTap:
         self.element = SERVICES[service]
         #: The run's step, for `TickMessage.t` (a message carries only its tick).
         self.dt = dt
-        self._session = open_session(connect)
+        self._session = open_session(connect, secret)
         self._sub = _Inbox(self._session, key(run_id, service))
         self._bridge = _Liveliness(self._session, run_id)
         #: Messages read so far, the first and last tick read, and the ticks in between it
@@ -203,25 +224,32 @@ class ZenohTap:
 
 
 def serve_remote(agent: Any, run_id: Optional[str], vehicle: Union[str, int],
-                 connect: str) -> None:
-    """`Agent.run(…, connect=…)`: join run `run_id` through its bridge at `connect` and drive
-    `vehicle` to the end. Raises `ShoalError`."""
+                 connect: str, secret: Optional[str]) -> None:
+    """`Agent.run(…, connect=…, secret=…)`: join run `run_id` through its bridge at `connect`
+    with the vehicle's `secret` and drive `vehicle` to the end. Raises `ShoalError`."""
     if not run_id:
         raise ShoalError("a remote agent needs the run id (shoal ps on the run's host)")
-    session = open_session(connect)
+    if not secret:
+        raise ShoalError("a remote agent needs its vehicle's secret (the run prints it)")
+    user, _ = credential(secret)
+    seat = user[len("vehicle-"):] if user.startswith("vehicle-") else ""
+    if not seat.isdigit():
+        raise ShoalError(f"{user} is no vehicle's user (the run prints a vehicle-<id> secret "
+                         "for each external vehicle)")
+    session = open_session(connect, secret)
     try:
-        _drive_remote(agent, session, run_id, vehicle, connect)
+        _drive_remote(agent, session, run_id, vehicle, connect, int(seat))
     finally:
         session.close()
 
 
 def _drive_remote(agent: Any, session: Any, run_id: str, vehicle: Union[str, int],
-                  connect: str) -> None:
+                  connect: str, seat: int) -> None:
     if isinstance(vehicle, int):
         request = p.JoinRequest.new(os.getpid(), vehicle_id=vehicle)
     else:
         request = p.JoinRequest.new(os.getpid(), name=vehicle)
-    replies = session.get(key(run_id, "join"), payload=bytes(request),
+    replies = session.get(key(run_id, f"join/{seat}"), payload=bytes(request),
                           timeout=JOIN_PATIENCE_S)
     reply = None
     for answer in replies:
@@ -281,6 +309,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("run_id", help="the run to watch (shoal ps on its host)")
     ap.add_argument("--connect", required=True, help="the run's zenoh endpoint, e.g. "
                     "tcp/10.0.0.5:7447")
+    ap.add_argument("--secret", required=True, help="the taps' secret, as the run printed it "
+                    "(tap:…)")
     ap.add_argument("--ticks", type=int, default=0, help="stop after N messages (0: never)")
     ap.add_argument("--records", action="store_true", help="read `records`, not `states`")
     ap.add_argument("--precise", action="store_true", help="x and y with every digit")
@@ -288,7 +318,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         if args.ticks < 0:
             raise ShoalError("--ticks must be at least 0")
-        with ZenohTap(args.run_id, args.connect, "records" if args.records else "states") as tap:
+        with ZenohTap(args.run_id, args.connect, args.secret,
+                      "records" if args.records else "states") as tap:
             try:
                 for msg in tap:
                     # The bridge carries no roster: a state's DOF tells the kind.

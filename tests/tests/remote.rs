@@ -34,6 +34,40 @@ fn free_endpoint(host: &str) -> String {
     format!("tcp/{host}:{port}")
 }
 
+/// What a listening run printed after its id: the taps' secret, and (vehicle, secret) of each
+/// of its `external` vehicles' attach lines.
+fn secrets(run: &Background, external: usize) -> (String, Vec<(String, String)>) {
+    let secret_in = |line: &str| {
+        line.split_whitespace()
+            .skip_while(|w| *w != "secret" && *w != "--secret")
+            .nth(1)
+            .map(str::to_string)
+    };
+    let line = run.next_line(Duration::from_secs(10)).unwrap_or_default();
+    assert!(line.starts_with("listen: zenoh on"), "{line}");
+    let tap = secret_in(&line).unwrap_or_else(|| panic!("no taps' secret in {line}"));
+    let mut vehicles = Vec::new();
+    for _ in 0..external {
+        let line = run.next_line(Duration::from_secs(10)).unwrap_or_default();
+        let name = line
+            .split(" --vehicle \"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .unwrap_or_else(|| panic!("not an attach line: {line}"));
+        let secret = secret_in(&line).unwrap_or_else(|| panic!("no secret in {line}"));
+        vehicles.push((name.to_string(), secret));
+    }
+    (tap, vehicles)
+}
+
+/// The secret printed for `vehicle`.
+fn secret_of<'a>(secrets: &'a [(String, String)], vehicle: &str) -> &'a str {
+    secrets.iter().find(|(v, _)| v == vehicle).map_or_else(
+        || panic!("no secret printed for {vehicle}"),
+        |(_, s)| s.as_str(),
+    )
+}
+
 /// The paper scenario in the background with USV 2 external, opened on `endpoint`.
 fn listening_run(dir: &Path, endpoint: &str, args: &[&str]) -> Background {
     let common = [
@@ -49,9 +83,15 @@ fn listening_run(dir: &Path, endpoint: &str, args: &[&str]) -> Background {
     Background::start(&[&common[..], &[listen.as_str()], args].concat())
 }
 
-/// `shoal agent --join RUN --vehicle NAME --connect ENDPOINT`, through `prefix` (a namespace
-/// wrapper) if given.
-fn remote_agent(prefix: &[&str], run_id: &str, vehicle: &str, endpoint: &str) -> Child {
+/// `shoal agent --join RUN --vehicle NAME --connect ENDPOINT --secret SECRET`, through `prefix`
+/// (a namespace wrapper) if given.
+fn remote_agent(
+    prefix: &[&str],
+    run_id: &str,
+    vehicle: &str,
+    endpoint: &str,
+    secret: &str,
+) -> Child {
     let bin = shoal_bin();
     let bin = bin.to_str().expect("utf-8");
     let args = [
@@ -63,6 +103,8 @@ fn remote_agent(prefix: &[&str], run_id: &str, vehicle: &str, endpoint: &str) ->
         vehicle,
         "--connect",
         endpoint,
+        "--secret",
+        secret,
     ];
     let all: Vec<&str> = prefix.iter().chain(args.iter()).copied().collect();
     Command::new(all[0])
@@ -111,19 +153,14 @@ fn usv_2_driven_over_zenoh_on_loopback_gives_the_all_local_digests_and_events() 
     local_reference(&local);
     let endpoint = free_endpoint("127.0.0.1");
     let run = listening_run(&remote, &endpoint, &["--duration", "20"]);
-    let mut attach = String::new();
-    while !attach.starts_with("attach:") {
-        attach = run.next_line(Duration::from_secs(10)).unwrap_or_default();
-        assert!(!attach.is_empty(), "no attach line");
-    }
-    assert!(
-        attach.contains(&format!(
-            "shoal agent --join {} --vehicle \"USV 2\" --connect {endpoint}",
-            run.run_id
-        )),
-        "{attach}"
+    let (_, vehicles) = secrets(&run, 1);
+    let mut agent = remote_agent(
+        &[],
+        &run.run_id,
+        "USV 2",
+        &endpoint,
+        secret_of(&vehicles, "USV 2"),
     );
-    let mut agent = remote_agent(&[], &run.run_id, "USV 2", &endpoint);
     let status = wait_or_kill(&mut agent, Duration::from_secs(120), "the remote agent");
     let (code, err, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{err}");
@@ -240,8 +277,15 @@ fn a_remote_agent_in_its_own_network_and_mount_namespaces_maps_nothing_of_the_ru
         }
     };
     let run = listening_run(&remote, &endpoint, &["--duration", "20", "--pace", "4x"]);
+    let (_, vehicles) = secrets(&run, 1);
     let prefix: Vec<&str> = prefix.iter().map(String::as_str).collect();
-    let mut agent = remote_agent(&prefix, &run.run_id, "USV 2", &endpoint);
+    let mut agent = remote_agent(
+        &prefix,
+        &run.run_id,
+        "USV 2",
+        &endpoint,
+        secret_of(&vehicles, "USV 2"),
+    );
     let pid = agent.id();
     // Look while it drives the vehicle: its own /dev/shm, nothing of the run's.
     assert!(
@@ -284,7 +328,14 @@ fn a_remote_agent_killed_mid_run_ends_the_run_with_exit_3_naming_it() {
         &endpoint,
         &["--duration", "60", "--pace", "5x"],
     );
-    let agent = remote_agent(&[], &run.run_id, "USV 2", &endpoint);
+    let (_, vehicles) = secrets(&run, 1);
+    let agent = remote_agent(
+        &[],
+        &run.run_id,
+        "USV 2",
+        &endpoint,
+        secret_of(&vehicles, "USV 2"),
+    );
     assert!(
         eventually(Duration::from_secs(30), || {
             run.stderr_so_far().contains("USV 2: an agent joined")
@@ -303,30 +354,6 @@ fn a_remote_agent_killed_mid_run_ends_the_run_with_exit_3_naming_it() {
         "{err}"
     );
     assert_eq!(metrics(&tmp.path().join("r"))["complete"], false);
-}
-
-#[test]
-fn a_remote_join_for_a_vehicle_that_is_not_external_is_refused_and_the_run_goes_on() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let endpoint = free_endpoint("127.0.0.1");
-    let run = listening_run(&tmp.path().join("r"), &endpoint, &["--duration", "10"]);
-    let intruder = remote_agent(&[], &run.run_id, "AUV 3", &endpoint);
-    let out = intruder.wait_with_output().expect("the refused agent");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("error: AUV 3: the run refused the join: AUV 3 is not driven from outside"),
-        "{err}"
-    );
-    let mut agent = remote_agent(&[], &run.run_id, "USV 2", &endpoint);
-    let status = wait_or_kill(&mut agent, Duration::from_secs(120), "the remote agent");
-    let (code, err, _) = run.wait(Duration::from_secs(120));
-    assert_eq!(code, Some(0), "{err}");
-    assert!(status.success(), "{status}");
-    assert!(
-        err.contains("refused a join from pid"),
-        "the run does not log the refusal: {err}"
-    );
 }
 
 #[test]
@@ -375,12 +402,15 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
         dir.to_str().expect("utf-8"),
         &format!("--listen={endpoint}"),
     ]);
+    let (tap, _) = secrets(&run, 0);
     let reader = python(&[
         "-m",
         "shoal.remote",
         &run.run_id,
         "--connect",
         &endpoint,
+        "--secret",
+        &tap,
         "--records",
         "--precise",
     ])
@@ -430,8 +460,8 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
     assert!(ticks >= 1000, "{ticks} ticks read");
 }
 
-/// `examples/python/pd_follower.py RUN --vehicle "USV 2" [--connect ENDPOINT]`.
-fn python_pd_follower(run_id: &str, connect: Option<&str>) -> std::process::Child {
+/// `examples/python/pd_follower.py RUN --vehicle "USV 2" [--connect ENDPOINT --secret S]`.
+fn python_pd_follower(run_id: &str, connect: Option<(&str, &str)>) -> std::process::Child {
     let example = repo_path("examples/python/pd_follower.py");
     let mut args = vec![
         example.to_str().expect("utf-8"),
@@ -439,8 +469,8 @@ fn python_pd_follower(run_id: &str, connect: Option<&str>) -> std::process::Chil
         "--vehicle",
         "USV 2",
     ];
-    if let Some(endpoint) = connect {
-        args.extend(["--connect", endpoint]);
+    if let Some((endpoint, secret)) = connect {
+        args.extend(["--connect", endpoint, "--secret", secret]);
     }
     python(&args).spawn().expect("python3")
 }
@@ -475,7 +505,11 @@ fn a_python_controller_over_zenoh_gives_the_trace_it_gives_over_iceoryx2() {
         ]
         .concat(),
     );
-    let agent = python_pd_follower(&run.run_id, Some(&endpoint));
+    let (_, vehicles) = secrets(&run, 1);
+    let agent = python_pd_follower(
+        &run.run_id,
+        Some((&endpoint, secret_of(&vehicles, "USV 2"))),
+    );
     let pid = agent.id();
     std::thread::sleep(Duration::from_secs(2));
     let (_, shared) = maps_of(pid, &run.run_id);
@@ -491,5 +525,144 @@ fn a_python_controller_over_zenoh_gives_the_trace_it_gives_over_iceoryx2() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    assert_eq!(digests(&remote), digests(&local));
+}
+
+/// A zenoh client of its own, in Python, logged in as `secret` (or as nobody): it tries what its
+/// credential must not allow and prints what got through, one `name count` line each.
+const INTRUDER: &str = r#"
+import json, struct, sys, time, zenoh
+run, endpoint, secret, seconds = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+cfg = zenoh.Config()
+cfg.insert_json5("mode", '"client"')
+cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
+cfg.insert_json5("connect/exit_on_failure", "true")
+cfg.insert_json5("scouting/multicast/enabled", "false")
+if secret != "-":
+    user, password = secret.split(":", 1)
+    cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+    cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+try:
+    s = zenoh.open(cfg)
+except Exception as e:
+    print("session refused", flush=True)
+    sys.exit(0)
+print("session open", flush=True)
+heard = {"records": 0, "auv3-ticks": 0}
+def count(name):
+    def on(sample):
+        heard[name] += 1
+    return on
+subs = [s.declare_subscriber(f"shoal/{run}/records", count("records")),
+        s.declare_subscriber(f"shoal/{run}/agent/3/tick", count("auv3-ticks"))]
+joins = list(s.get(f"shoal/{run}/join/3", payload=bytes(64), timeout=2.0))
+print("join-3 replies", sum(1 for r in joins if r.ok is not None), flush=True)
+# Forged commands for AUV 3, every tick, with a thrust that would wreck the trace.
+forged = s.declare_publisher(f"shoal/{run}/agent/3/command")
+until = time.monotonic() + seconds
+while time.monotonic() < until:
+    for k in range(0, 1001, 7):
+        forged.put(struct.pack("<QII6d", k, 3, 0, *([5e3] * 6)) + bytes(504 - 64))
+    time.sleep(0.01)
+for name, n in heard.items():
+    print(name, n, flush=True)
+s.close()
+"#;
+
+#[test]
+fn without_the_runs_secrets_nobody_joins_taps_or_publishes_and_the_run_is_unaffected() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (local, remote) = (tmp.path().join("local"), tmp.path().join("remote"));
+    let common = ["run", "--duration", "10", "--no-report", "--quiet"];
+    let out = shoal(
+        &[&common[..], &["--out", local.to_str().expect("utf-8")]].concat(),
+        Duration::from_secs(120),
+    );
+    assert!(out.status.success(), "{}", shoal_tests::describe(&out));
+
+    let endpoint = free_endpoint("127.0.0.1");
+    let listen = format!("--listen={endpoint}");
+    let run = Background::start(
+        &[
+            &common[..],
+            &[
+                "--out",
+                remote.to_str().expect("utf-8"),
+                &listen,
+                "--pace",
+                "2x",
+            ],
+            &["--external", "USV 2", "--external", "AUV 3"],
+        ]
+        .concat(),
+    );
+    let (tap, vehicles) = secrets(&run, 2);
+    let (usv2, auv3) = (secret_of(&vehicles, "USV 2"), secret_of(&vehicles, "AUV 3"));
+    // A wrong password, and USV 2's secret used for AUV 3: refused, exit 2, one line each.
+    let refused = |vehicle: &str, secret: &str| {
+        let out = remote_agent(&[], &run.run_id, vehicle, &endpoint, secret)
+            .wait_with_output()
+            .expect("a refused agent");
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{vehicle} with {secret}: {err}");
+        err
+    };
+    let err = refused("USV 2", &format!("vehicle-2:{}", "0".repeat(32)));
+    assert!(err.contains("it refused the secret"), "{err}");
+    let err = refused("AUV 3", usv2);
+    assert!(
+        err.contains("the run refused the join: this secret admits USV 2, not AUV 3"),
+        "{err}"
+    );
+    // The real agents join; beside them, a client with no credential, one with USV 2's and one
+    // with the taps' try to tap, to join as AUV 3 and to command AUV 3 for the whole run.
+    let mut agents = [
+        remote_agent(&[], &run.run_id, "USV 2", &endpoint, usv2),
+        remote_agent(&[], &run.run_id, "AUV 3", &endpoint, auv3),
+    ];
+    let intruders = ["-", usv2, tap.as_str()].map(|secret| {
+        python(&["-c", INTRUDER, &run.run_id, &endpoint, secret, "6"])
+            .spawn()
+            .expect("python3")
+    });
+    for a in &mut agents {
+        let status = wait_or_kill(a, Duration::from_secs(120), "a remote agent");
+        assert!(status.success(), "{status}");
+    }
+    let (code, err, _) = run.wait(Duration::from_secs(120));
+    assert_eq!(code, Some(0), "{err}");
+    let [nobody, usv2_user, tap_user] = intruders.map(|i| {
+        let out = i.wait_with_output().expect("the intruder");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    });
+    assert_eq!(nobody.trim(), "session refused", "no credential: {nobody}");
+    assert_eq!(
+        usv2_user.lines().collect::<Vec<_>>(),
+        [
+            "session open",
+            "join-3 replies 0",
+            "records 0",
+            "auv3-ticks 0"
+        ],
+        "USV 2's credential"
+    );
+    // The taps' user hears the records (what it is for), and nothing else.
+    let lines: Vec<&str> = tap_user.lines().collect();
+    assert_eq!(
+        lines[..2],
+        ["session open", "join-3 replies 0"],
+        "the taps' credential"
+    );
+    let records: u64 = lines
+        .get(2)
+        .and_then(|l| l.strip_prefix("records "))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(
+        records > 100,
+        "the taps' user heard {records} records: {tap_user}"
+    );
+    assert_eq!(lines.get(3), Some(&"auv3-ticks 0"), "{tap_user}");
+    // Nothing of it reached the run: the all-local run's digests.
     assert_eq!(digests(&remote), digests(&local));
 }

@@ -21,8 +21,8 @@ use zenoh::sample::SampleKind;
 use zerocopy::{FromBytes, Immutable, IntoBytes};
 
 use super::{
-    BRIDGE_ALIVE, JOIN_KEY, POLL, ZenohError, agent_alive_key, command_key, key, open_session,
-    tick_key, wire, zerr,
+    BRIDGE_ALIVE, JOIN_KEY, POLL, Side, ZenohError, access_control, agent_alive_key, command_key,
+    key, open_session, tick_key, wire, zerr,
 };
 use crate::ipc::{self, IpcError, Svc};
 use crate::registry;
@@ -34,10 +34,11 @@ const REGISTER_PATIENCE: Duration = Duration::from_secs(10);
 /// How long a seated remote agent has to declare its liveliness after its join reply.
 const REMOTE_PATIENCE: Duration = Duration::from_secs(10);
 
-/// Run the bridge of `run_id` on `listen` until its stdin closes (the run is over). Returns the
-/// exit code: 0 done, 3 failed (one `error:` line on stderr).
-pub fn main(run_id: &str, listen: &str) -> u8 {
-    match serve(run_id, listen) {
+/// Run the bridge of `run_id` on `listen`, admitting the users of the zenoh dictionary file
+/// `users`, until its stdin closes (the run is over). Returns the exit code: 0 done, 3 failed
+/// (one `error:` line on stderr).
+pub fn main(run_id: &str, listen: &str, users: &std::path::Path) -> u8 {
+    match serve(run_id, listen, users) {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("error: zenoh bridge of run {run_id}: {e}");
@@ -56,26 +57,38 @@ enum BridgeError {
     Other(String),
 }
 
-fn serve(run_id: &str, listen: &str) -> Result<(), BridgeError> {
+fn serve(run_id: &str, listen: &str, users: &std::path::Path) -> Result<(), BridgeError> {
     let until = Instant::now() + REGISTER_PATIENCE;
-    while registry::find_live(run_id).is_none() {
-        if Instant::now() >= until {
-            return Err(BridgeError::Other(format!(
-                "no running simulation has the id {run_id:?}"
-            )));
+    let entry = loop {
+        match registry::find_live(run_id) {
+            Some(e) => break e,
+            None if Instant::now() < until => std::thread::sleep(Duration::from_millis(20)),
+            None => {
+                return Err(BridgeError::Other(format!(
+                    "no running simulation has the id {run_id:?}"
+                )));
+            }
         }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    };
+    let names: Vec<String> = std::fs::read_to_string(users)
+        .map_err(|e| BridgeError::Other(format!("{}: {e}", users.display())))?
+        .lines()
+        .filter_map(|l| Some(l.split_once(':')?.0.trim().to_string()))
+        .collect();
     let gone = Arc::new(AtomicBool::new(false));
     watch_stdin(gone.clone());
-    let session = open_session(Some(listen), None)?;
+    let session = open_session(&Side::Listen {
+        endpoint: listen,
+        users,
+        acl: access_control(run_id, &names),
+    })?;
     let _alive = session
         .liveliness()
         .declare_token(key(run_id, BRIDGE_ALIVE))
         .wait()
         .map_err(zerr("declaring the bridge's liveliness"))?;
     let joins = session
-        .declare_queryable(key(run_id, JOIN_KEY))
+        .declare_queryable(key(run_id, &format!("{JOIN_KEY}/*")))
         .wait()
         .map_err(zerr("declaring the join queryable"))?;
 
@@ -91,8 +104,8 @@ fn serve(run_id: &str, listen: &str) -> Result<(), BridgeError> {
     while !gone.load(Ordering::Relaxed) {
         while let Ok(Some(query)) = joins.try_recv() {
             seated += 1;
-            let (session, run_id) = (session.clone(), run_id.to_string());
-            std::thread::spawn(move || seat(&session, &run_id, query, seated));
+            let (session, run_id, entry) = (session.clone(), run_id.to_string(), entry.clone());
+            std::thread::spawn(move || seat(&session, &run_id, &entry, query, seated));
         }
         let moved = states.drain()? + records.drain()? + events.drain()?;
         if moved == 0 {
@@ -164,10 +177,17 @@ impl<T: std::fmt::Debug + ZeroCopySend + IntoBytes + Immutable + 'static> Forwar
     }
 }
 
-/// Answer one join query: join the run for the vehicle asked, reply with what the run replied,
-/// and carry the agent's ticks until the run ends. A failure once seated ends the bridge
-/// (exit 3), so that the run sees its external agent go and names the vehicle.
-fn seat(session: &zenoh::Session, run_id: &str, query: zenoh::query::Query, n: u32) {
+/// Answer one join query on `join/<node id>`: join the run for that vehicle (the only one the
+/// querier's credential reaches that key for), reply with what the run replied, and carry the
+/// agent's ticks until the run ends. A failure once seated ends the bridge (exit 3), so that
+/// the run sees its external agent go and names the vehicle.
+fn seat(
+    session: &zenoh::Session,
+    run_id: &str,
+    entry: &registry::RunEntry,
+    query: zenoh::query::Query,
+    n: u32,
+) {
     let bytes = query
         .payload()
         .map(|p| p.to_bytes().into_owned())
@@ -184,7 +204,33 @@ fn seat(session: &zenoh::Session, run_id: &str, query: zenoh::query::Query, n: u
         ));
         return;
     };
-    let vehicle = request.name();
+    let admitted = query
+        .key_expr()
+        .as_str()
+        .rsplit('/')
+        .next()
+        .and_then(|id| id.parse::<u32>().ok())
+        .and_then(|id| entry.vehicles.iter().find(|v| v.id == id));
+    let Some(admitted) = admitted else {
+        refuse(&format!("{} is no vehicle's join", query.key_expr()));
+        return;
+    };
+    let asked = request.name();
+    if (request.vehicle_id != 0 && request.vehicle_id != admitted.id)
+        || (!asked.is_empty() && asked != admitted.name)
+    {
+        refuse(&format!(
+            "this secret admits {}, not {}",
+            admitted.name,
+            if asked.is_empty() {
+                format!("node {}", request.vehicle_id)
+            } else {
+                asked
+            }
+        ));
+        return;
+    }
+    let vehicle = admitted.name.clone();
     let node = ipc::run_config(&registry::iox_prefix(run_id), &registry::iox_root(run_id))
         .and_then(|cfg| ipc::run_node(&cfg, &format!("bridge-{}-{n}", std::process::id())));
     let node = match node {
@@ -194,8 +240,8 @@ fn seat(session: &zenoh::Session, run_id: &str, query: zenoh::query::Query, n: u
     let joined = match crate::join::join(
         &node,
         request.protocol_version,
-        request.vehicle_id,
-        &vehicle,
+        admitted.id,
+        "",
         crate::roles::JOIN_PATIENCE,
     ) {
         Ok(j) => j,
@@ -205,16 +251,11 @@ fn seat(session: &zenoh::Session, run_id: &str, query: zenoh::query::Query, n: u
     reply(&query, &joined.reply);
     // Dropping the query finalises it: the joiner's get ends.
     drop(query);
-    let name = if vehicle.is_empty() {
-        format!("node {}", joined.spec.id())
-    } else {
-        vehicle
-    };
     match carry(session, run_id, &node, &joined) {
         Ok(()) => {}
         Err(_) if joined.ended() => {}
         Err(e) => {
-            eprintln!("error: {name}: {e}");
+            eprintln!("error: {vehicle}: {e}");
             std::process::exit(3);
         }
     }

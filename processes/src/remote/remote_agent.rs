@@ -13,9 +13,10 @@ use zenoh::sample::SampleKind;
 use zerocopy::{FromBytes, IntoBytes};
 
 use super::{
-    BRIDGE_ALIVE, JOIN_KEY, POLL, agent_alive_key, command_key, key, open_session, tick_key, wire,
-    zerr,
+    BRIDGE_ALIVE, JOIN_KEY, POLL, Side, agent_alive_key, command_key, key, open_session, tick_key,
+    wire, zerr,
 };
+use crate::access::{Credential, vehicle_of};
 
 /// How long the agent tries to reach the endpoint.
 const CONNECT_PATIENCE: Duration = Duration::from_secs(10);
@@ -26,9 +27,10 @@ const JOIN_PATIENCE: Duration = Duration::from_secs(40);
 /// its last command is not lost with its session.
 const LINGER: Duration = Duration::from_secs(10);
 
-/// Returns the exit code: 0 done, 2 no such run at the endpoint or refused, 3 failed.
-pub fn main(run_id: &str, vehicle: &str, connect: &str, version: u32) -> u8 {
-    match drive(run_id, vehicle, connect, version) {
+/// Join with `secret` (`vehicle-<id>:<password>`, as the run printed it). Returns the exit
+/// code: 0 done, 2 no such run at the endpoint, a bad secret, or refused, 3 failed.
+pub fn main(run_id: &str, vehicle: &str, connect: &str, secret: &str, version: u32) -> u8 {
+    match drive(run_id, vehicle, connect, secret, version) {
         Ok(()) => 0,
         Err((code, e)) => {
             eprintln!("error: {vehicle}: {e}");
@@ -37,19 +39,38 @@ pub fn main(run_id: &str, vehicle: &str, connect: &str, version: u32) -> u8 {
     }
 }
 
-fn drive(run_id: &str, vehicle: &str, connect: &str, version: u32) -> Result<(), (u8, String)> {
+fn drive(
+    run_id: &str,
+    vehicle: &str,
+    connect: &str,
+    secret: &str,
+    version: u32,
+) -> Result<(), (u8, String)> {
     let fail = |e: super::ZenohError| (3, e.to_string());
+    let credential = Credential::parse(secret).map_err(|e| (2, format!("--secret {e}")))?;
+    let Some(seat) = vehicle_of(&credential.user) else {
+        return Err((
+            2,
+            format!(
+                "--secret: {} is no vehicle's user (the run prints a vehicle-<id> secret for each external vehicle)",
+                credential.user
+            ),
+        ));
+    };
     // A run that was just started opens its bridge a moment after it prints its id.
     let until = Instant::now() + CONNECT_PATIENCE;
     let session = loop {
-        match open_session(None, Some(connect)) {
+        match open_session(&Side::Connect {
+            endpoint: connect,
+            credential: &credential,
+        }) {
             Ok(s) => break s,
             Err(_) if Instant::now() < until => std::thread::sleep(Duration::from_millis(100)),
             Err(e) => {
                 return Err((
                     2,
                     format!(
-                        "nothing answers at {connect} within {:.0} s ({e})",
+                        "no session at {connect} within {:.0} s: nothing listens there, or it refused the secret ({e})",
                         CONNECT_PATIENCE.as_secs_f64()
                     ),
                 ));
@@ -58,7 +79,7 @@ fn drive(run_id: &str, vehicle: &str, connect: &str, version: u32) -> Result<(),
     };
     let request = JoinRequest::new(version, std::process::id(), 0, vehicle);
     let replies = session
-        .get(key(run_id, JOIN_KEY))
+        .get(key(run_id, &format!("{JOIN_KEY}/{seat}")))
         .payload(request.as_bytes().to_vec())
         .timeout(JOIN_PATIENCE)
         .wait()

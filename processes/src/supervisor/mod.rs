@@ -74,9 +74,9 @@ pub struct ProcessOptions<'a> {
     pub intake: Option<&'a mut dyn FaultIntake>,
     /// Vehicles driven from outside the run, and how long the run waits for them.
     pub external: ExternalAgents,
-    /// A zenoh endpoint to open the run to (`shoal run --listen`; needs the `zenoh` feature):
-    /// the run starts its bridge there.
-    pub listen: Option<String>,
+    /// Open the run to the network (`shoal run --listen`; needs the `zenoh` feature): the
+    /// endpoint its bridge listens on and everybody the bridge admits.
+    pub listen: Option<crate::access::Listen>,
 }
 
 /// Vehicles whose agent the run does not start: an agent from outside joins for each
