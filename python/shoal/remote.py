@@ -100,6 +100,9 @@ def open_session(connect: str, secret: str) -> Any:
     cfg.insert_json5("connect/exit_on_failure", "true")
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
+    # The wheel's shared-memory transport would leave segments in /dev/shm of a killed client;
+    # a remote client has no memory to share with the run anyway.
+    cfg.insert_json5("transport/shared_memory/enabled", "false")
     until = time.monotonic() + CONNECT_PATIENCE_S
     while True:
         try:

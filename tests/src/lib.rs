@@ -402,3 +402,44 @@ pub fn every_tick_scenario(dir: &Path) -> std::path::PathBuf {
     std::fs::write(&path, s).expect("scenario");
     path
 }
+
+/// A child process the test owns: killed and reaped if the test ends before it does, so that a
+/// failed assertion leaves nothing running.
+pub struct Reaped(Option<std::process::Child>);
+
+impl Reaped {
+    /// Own `child`.
+    pub fn new(child: std::process::Child) -> Self {
+        Self(Some(child))
+    }
+
+    /// Its pid.
+    pub fn id(&self) -> u32 {
+        self.0.as_ref().map_or(0, std::process::Child::id)
+    }
+
+    /// The child itself (to wait for it).
+    pub fn child(&mut self) -> &mut std::process::Child {
+        self.0
+            .as_mut()
+            .expect("a reaped child is gone only once dropped")
+    }
+
+    /// Wait for it and collect what it printed.
+    pub fn output(mut self) -> Output {
+        let child = self
+            .0
+            .take()
+            .expect("a reaped child is gone only once dropped");
+        child.wait_with_output().expect("the child's output")
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}

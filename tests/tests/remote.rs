@@ -9,12 +9,12 @@
 #![cfg(feature = "zenoh")]
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use shoal_tests::{
-    Background, eventually, every_tick_scenario, metrics, python, repo_path, send_signal, shoal,
-    shoal_bin, trajectory_xy, wait_or_kill,
+    Background, Reaped, eventually, every_tick_scenario, metrics, python, repo_path, send_signal,
+    shoal, shoal_bin, trajectory_xy, wait_or_kill,
 };
 
 fn digests(dir: &Path) -> (String, String) {
@@ -91,7 +91,7 @@ fn remote_agent(
     vehicle: &str,
     endpoint: &str,
     secret: &str,
-) -> Child {
+) -> Reaped {
     let bin = shoal_bin();
     let bin = bin.to_str().expect("utf-8");
     let args = [
@@ -107,13 +107,15 @@ fn remote_agent(
         secret,
     ];
     let all: Vec<&str> = prefix.iter().chain(args.iter()).copied().collect();
-    Command::new(all[0])
-        .args(&all[1..])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("shoal agent --join --connect")
+    Reaped::new(
+        Command::new(all[0])
+            .args(&all[1..])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("shoal agent --join --connect"),
+    )
 }
 
 /// The paper scenario, 20 s, all local: the reference the remote runs must equal.
@@ -161,7 +163,7 @@ fn usv_2_driven_over_zenoh_on_loopback_gives_the_all_local_digests_and_events() 
         &endpoint,
         secret_of(&vehicles, "USV 2"),
     );
-    let status = wait_or_kill(&mut agent, Duration::from_secs(120), "the remote agent");
+    let status = wait_or_kill(agent.child(), Duration::from_secs(120), "the remote agent");
     let (code, err, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{err}");
     assert!(status.success(), "the remote agent exited {status}");
@@ -312,7 +314,7 @@ fn a_remote_agent_in_its_own_network_and_mount_namespaces_maps_nothing_of_the_ru
         let ours = std::fs::read_link("/proc/self/ns/net").ok();
         assert_ne!(own, ours, "the agent shares our network namespace");
     }
-    let status = wait_or_kill(&mut agent, Duration::from_secs(120), "the remote agent");
+    let status = wait_or_kill(agent.child(), Duration::from_secs(120), "the remote agent");
     let (code, err, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{err}");
     assert!(status.success(), "the remote agent exited {status}");
@@ -346,7 +348,7 @@ fn a_remote_agent_killed_mid_run_ends_the_run_with_exit_3_naming_it() {
     std::thread::sleep(Duration::from_millis(500));
     send_signal(agent.id(), "KILL");
     let (code, err, _) = run.wait(Duration::from_secs(60));
-    let _ = agent.wait_with_output();
+    let _ = agent.output();
     assert_eq!(code, Some(3), "{err}");
     assert!(
         err.contains("the remote agent of USV 2 (through the zenoh bridge, pid")
@@ -415,6 +417,7 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
         "--precise",
     ])
     .spawn()
+    .map(Reaped::new)
     .expect("python3");
     let pid = reader.id();
     // It is a client of the bridge's zenoh session, never of the run's shared memory.
@@ -426,7 +429,7 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
     );
     let (code, stderr, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{stderr}");
-    let out = reader.wait_with_output().expect("reader");
+    let out = reader.output();
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(0), "{err}");
@@ -461,7 +464,7 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
 }
 
 /// `examples/python/pd_follower.py RUN --vehicle "USV 2" [--connect ENDPOINT --secret S]`.
-fn python_pd_follower(run_id: &str, connect: Option<(&str, &str)>) -> std::process::Child {
+fn python_pd_follower(run_id: &str, connect: Option<(&str, &str)>) -> Reaped {
     let example = repo_path("examples/python/pd_follower.py");
     let mut args = vec![
         example.to_str().expect("utf-8"),
@@ -472,7 +475,7 @@ fn python_pd_follower(run_id: &str, connect: Option<(&str, &str)>) -> std::proce
     if let Some((endpoint, secret)) = connect {
         args.extend(["--connect", endpoint, "--secret", secret]);
     }
-    python(&args).spawn().expect("python3")
+    Reaped::new(python(&args).spawn().expect("python3"))
 }
 
 #[test]
@@ -491,7 +494,7 @@ fn a_python_controller_over_zenoh_gives_the_trace_it_gives_over_iceoryx2() {
     let run =
         Background::start(&[&common[..], &["--out", local.to_str().expect("utf-8")]].concat());
     let mut agent = python_pd_follower(&run.run_id, None);
-    let status = wait_or_kill(&mut agent, Duration::from_secs(120), "the Python agent");
+    let status = wait_or_kill(agent.child(), Duration::from_secs(120), "the Python agent");
     let (code, err, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{err}");
     assert!(status.success(), "{status}");
@@ -517,7 +520,7 @@ fn a_python_controller_over_zenoh_gives_the_trace_it_gives_over_iceoryx2() {
         shared.is_empty(),
         "the remote Python agent maps the run's memory: {shared:?}"
     );
-    let out = agent.wait_with_output().expect("the remote Python agent");
+    let out = agent.output();
     let (code, err, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{err}");
     assert!(
@@ -538,6 +541,7 @@ cfg.insert_json5("mode", '"client"')
 cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
 cfg.insert_json5("connect/exit_on_failure", "true")
 cfg.insert_json5("scouting/multicast/enabled", "false")
+cfg.insert_json5("transport/shared_memory/enabled", "false")
 if secret != "-":
     user, password = secret.split(":", 1)
     cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
@@ -600,9 +604,7 @@ fn without_the_runs_secrets_nobody_joins_taps_or_publishes_and_the_run_is_unaffe
     let (usv2, auv3) = (secret_of(&vehicles, "USV 2"), secret_of(&vehicles, "AUV 3"));
     // A wrong password, and USV 2's secret used for AUV 3: refused, exit 2, one line each.
     let refused = |vehicle: &str, secret: &str| {
-        let out = remote_agent(&[], &run.run_id, vehicle, &endpoint, secret)
-            .wait_with_output()
-            .expect("a refused agent");
+        let out = remote_agent(&[], &run.run_id, vehicle, &endpoint, secret).output();
         let err = String::from_utf8_lossy(&out.stderr).into_owned();
         assert_eq!(out.status.code(), Some(2), "{vehicle} with {secret}: {err}");
         err
@@ -621,18 +623,20 @@ fn without_the_runs_secrets_nobody_joins_taps_or_publishes_and_the_run_is_unaffe
         remote_agent(&[], &run.run_id, "AUV 3", &endpoint, auv3),
     ];
     let intruders = ["-", usv2, tap.as_str()].map(|secret| {
-        python(&["-c", INTRUDER, &run.run_id, &endpoint, secret, "6"])
-            .spawn()
-            .expect("python3")
+        Reaped::new(
+            python(&["-c", INTRUDER, &run.run_id, &endpoint, secret, "6"])
+                .spawn()
+                .expect("python3"),
+        )
     });
     for a in &mut agents {
-        let status = wait_or_kill(a, Duration::from_secs(120), "a remote agent");
+        let status = wait_or_kill(a.child(), Duration::from_secs(120), "a remote agent");
         assert!(status.success(), "{status}");
     }
     let (code, err, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{err}");
     let [nobody, usv2_user, tap_user] = intruders.map(|i| {
-        let out = i.wait_with_output().expect("the intruder");
+        let out = i.output();
         String::from_utf8_lossy(&out.stdout).into_owned()
     });
     assert_eq!(nobody.trim(), "session refused", "no credential: {nobody}");

@@ -8,6 +8,7 @@
 //! same.
 
 pub mod bridge;
+pub mod netns;
 pub mod remote_agent;
 mod wire;
 

@@ -129,6 +129,15 @@ mod tests {
     }
 
     #[test]
+    fn the_messages_have_the_layouts_the_protocol_gives() {
+        // docs/protocol.md §8.2 (and `python/shoal/remote.py`'s mirror of TickIn).
+        assert_eq!((size_of::<TickIn>(), align_of::<TickIn>()), (120, 8));
+        assert_eq!(std::mem::offset_of!(TickIn, own), 16);
+        assert_eq!(size_of::<TickOut>(), 208 + 296);
+        assert_eq!(std::mem::offset_of!(TickOut, sample), 208);
+    }
+
+    #[test]
     fn tick_inputs_come_back_as_they_were_sent() {
         let own = VehicleState {
             id: 2,

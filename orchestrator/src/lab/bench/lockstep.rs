@@ -813,17 +813,19 @@ pub(crate) fn process_once(plan: &RunPlan, tmp: &mut TempRuns, stop: &Stop) -> R
         plan,
         crate::run::new_run_id(),
         Default::default(),
+        None,
         tmp,
         stop,
     )
 }
 
 /// [`process_once`] under a run id chosen beforehand (so that a tap or an external agent can
-/// look for it), with `external` vehicles.
+/// look for it), with `external` vehicles, opened to the network if `listen` says so.
 pub(crate) fn process_once_as(
     plan: &RunPlan,
     run_id: String,
     external: shoal_processes::ExternalAgents,
+    listen: Option<shoal_processes::access::Listen>,
     tmp: &mut TempRuns,
     stop: &Stop,
 ) -> Result<ProcessRun> {
@@ -838,7 +840,7 @@ pub(crate) fn process_once_as(
         taps: shoal_processes::ipc::DEFAULT_TAPS,
         intake: None,
         external,
-        listen: None,
+        listen,
     };
     let outcome = match shoal_processes::run(plan, opts, &mut rec, stop, |_| {}) {
         Ok(o) => o,

@@ -9,8 +9,13 @@
 //!   and never reads, a stopped reader); `USV 2 joined` (USV 2 external, driven by the built-in
 //!   agent started as `shoal agent --join`); `USV 2 in Python` (USV 2 external, driven by
 //!   `examples/python/pd_follower.py`, a PD formation keeper on the Python client, when python3
-//!   with iceoryx2 is there: another controller, so another trace). Taps and agents attach while
-//!   the run starts up.
+//!   with iceoryx2 is there: another controller, so another trace); with the `zenoh` feature,
+//!   `USV 2 zenoh lo` and `USV 2 zenoh veth` (USV 2 driven by `shoal agent --join … --connect`
+//!   through the run's zenoh bridge, on loopback, and from a network namespace of its own over a
+//!   veth pair when `ip netns` is allowed). Taps and agents attach while the run starts up.
+//! * `added_us_per_tick` (the zenoh rows) = 1e6/ticks_per_s − 1e6/(the `USV 2 joined` row's):
+//!   what carrying USV 2's tick over zenoh adds to a tick, one round trip bridge → agent →
+//!   bridge, that is two hops.
 //! * The runs alternate (none, taps, joined, Python, none, …) so that a change of load on the
 //!   shared machine hits every row alike; `ticks_per_s` = ticks / the tick loop's wall time,
 //!   median over the repeats; `ratio_to_none` = the row's median over the `none` row's.
@@ -50,6 +55,11 @@ enum Row {
     Taps,
     Joined,
     Python,
+    // Measured only with the `zenoh` feature.
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+    ZenohLoopback,
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+    ZenohVeth,
 }
 
 impl Row {
@@ -59,6 +69,8 @@ impl Row {
             Row::Taps => "2 taps",
             Row::Joined => "USV 2 joined",
             Row::Python => "USV 2 in Python",
+            Row::ZenohLoopback => "USV 2 zenoh lo",
+            Row::ZenohVeth => "USV 2 zenoh veth",
         }
     }
 }
@@ -100,6 +112,9 @@ pub(crate) struct TapsResult {
     /// its own first run's).
     pub same_trace: bool,
     pub trace_digest: String,
+    /// The zenoh rows: µs a tick takes more than with USV 2 joined over iceoryx2 (one round
+    /// trip, two hops).
+    pub added_us_per_tick: Option<f64>,
     pub run_ids: Vec<String>,
 }
 
@@ -114,6 +129,7 @@ fn run_once(
     plan: &shoal_engine::RunPlan,
     row: Row,
     python_agent: Option<&Path>,
+    veth: Option<&Veth>,
     tmp: &mut TempRuns,
     stop: &Stop,
 ) -> Result<Once> {
@@ -128,22 +144,28 @@ fn run_once(
         Vec::new()
     };
     let mut external = shoal_processes::ExternalAgents::default();
+    let usv2 = plan
+        .roster
+        .vehicles()
+        .find(|m| m.name == EXTERNAL)
+        .map(|m| m.id)
+        .ok_or_else(|| anyhow!("the paper scenario has no {EXTERNAL}"))?;
+    let mut listen = None;
     let agent = match (row, python_agent) {
         (Row::Joined, _) => Some(joined_agent(&run_id)?),
         (Row::Python, Some(script)) => Some(python_agent_process(script, &run_id)?),
+        (Row::ZenohLoopback | Row::ZenohVeth, _) => {
+            let (l, child) = zenoh_agent(&run_id, usv2, row, veth)?;
+            listen = Some(l);
+            Some(child)
+        }
         _ => None,
     };
     if agent.is_some() {
-        let id = plan
-            .roster
-            .vehicles()
-            .find(|m| m.name == EXTERNAL)
-            .map(|m| m.id)
-            .ok_or_else(|| anyhow!("the paper scenario has no {EXTERNAL}"))?;
-        external.ids.push(id);
+        external.ids.push(usv2);
         external.join_timeout = Duration::from_secs(30);
     }
-    let run = process_once_as(plan, run_id.clone(), external, tmp, stop);
+    let run = process_once_as(plan, run_id.clone(), external, listen, tmp, stop);
     done.store(true, Ordering::Relaxed);
     let agent_err = agent.map(finish_agent);
     let mut reports = Vec::new();
@@ -180,6 +202,72 @@ fn joined_agent(run_id: &str) -> Result<Child> {
         .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| anyhow!("starting shoal agent --join: {e}"))
+}
+
+/// The network namespace of the `USV 2 zenoh veth` row (a unit type without the feature).
+#[cfg(feature = "zenoh")]
+type Veth = shoal_processes::remote::netns::VethNamespace;
+#[cfg(not(feature = "zenoh"))]
+type Veth = ();
+
+/// `shoal agent --join RUN --vehicle "USV 2" --connect EP --secret S`, in the veth namespace
+/// for that row, and what the run must listen with.
+#[cfg(feature = "zenoh")]
+fn zenoh_agent(
+    run_id: &str,
+    usv2: u32,
+    row: Row,
+    veth: Option<&Veth>,
+) -> Result<(shoal_processes::access::Listen, Child)> {
+    let (host, prefix) = match (row, veth) {
+        (Row::ZenohVeth, Some(ns)) => (ns.host_ip.clone(), ns.exec_prefix().to_vec()),
+        (Row::ZenohVeth, None) => bail!("no network namespace for the veth row"),
+        _ => ("127.0.0.1".to_string(), Vec::new()),
+    };
+    let port = std::net::TcpListener::bind((host.as_str(), 0))
+        .and_then(|l| l.local_addr())
+        .map_err(|e| anyhow!("a free port on {host}: {e}"))?
+        .port();
+    let endpoint = format!("tcp/{host}:{port}");
+    let listen = shoal_processes::access::Listen::new(&endpoint, &[usv2])
+        .map_err(|e| anyhow!("drawing the secrets: {e}"))?;
+    let secret = listen
+        .vehicle(usv2)
+        .map(ToString::to_string)
+        .unwrap_or_default();
+    let exe = std::env::current_exe().map_err(|e| anyhow!("locating the shoal binary: {e}"))?;
+    let exe = exe.to_string_lossy().into_owned();
+    let args = [
+        exe.as_str(),
+        "agent",
+        "--join",
+        run_id,
+        "--vehicle",
+        EXTERNAL,
+        "--connect",
+        &endpoint,
+        "--secret",
+        &secret,
+    ];
+    let argv: Vec<&str> = prefix.iter().map(String::as_str).chain(args).collect();
+    let child = Command::new(argv[0])
+        .args(&argv[1..])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| anyhow!("starting {}: {e}", argv.join(" ")))?;
+    Ok((listen, child))
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn zenoh_agent(
+    _run_id: &str,
+    _usv2: u32,
+    _row: Row,
+    _veth: Option<&Veth>,
+) -> Result<(shoal_processes::access::Listen, Child)> {
+    bail!("this shoal was built without the zenoh feature")
 }
 
 /// `python3 SCRIPT RUN` with the repository's Python client on the path.
@@ -276,11 +364,30 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
     if python.is_some() {
         rows.push(Row::Python);
     }
+    #[cfg(feature = "zenoh")]
+    let veth = {
+        rows.push(Row::ZenohLoopback);
+        match shoal_processes::remote::netns::VethNamespace::create("bench") {
+            Ok(ns) => {
+                rows.push(Row::ZenohVeth);
+                Some(ns)
+            }
+            Err(e) => {
+                notes.push(format!("no `USV 2 zenoh veth` row: {e}"));
+                None
+            }
+        }
+    };
+    #[cfg(not(feature = "zenoh"))]
+    let veth: Option<Veth> = {
+        notes.push("no zenoh rows: this shoal was built without the zenoh feature".into());
+        None
+    };
     let mut runs: Vec<Vec<Once>> = rows.iter().map(|_| Vec::new()).collect();
     for r in 0..repeats {
         for (i, &row) in rows.iter().enumerate() {
             stop.check()?;
-            let once = run_once(&plan, row, python.as_deref(), &mut tmp, stop)?;
+            let once = run_once(&plan, row, python.as_deref(), veth.as_ref(), &mut tmp, stop)?;
             if opts.progress {
                 eprintln!(
                     "[{}/{repeats}] {:<16} {:>9.0} ticks/s",
@@ -297,6 +404,10 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
         .map(|o| o.digest.clone())
         .unwrap_or_default();
     let none_median = median(&runs[0].iter().map(|o| o.ticks_per_s).collect::<Vec<_>>());
+    let joined_median = rows
+        .iter()
+        .position(|&r| r == Row::Joined)
+        .map(|i| median(&runs[i].iter().map(|o| o.ticks_per_s).collect::<Vec<_>>()));
     let mut results = Vec::new();
     for (i, row) in rows.iter().enumerate() {
         // The Python agent is another controller: its runs agree with each other.
@@ -325,6 +436,12 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
             tap_missed: runs[i].iter().map(|o| o.reading.missed).sum(),
             same_trace: runs[i].iter().all(|o| o.digest == reference),
             trace_digest: reference.clone(),
+            added_us_per_tick: match (row, joined_median) {
+                (Row::ZenohLoopback | Row::ZenohVeth, Some(j)) => {
+                    Some(1e6 / m.max(1e-12) - 1e6 / j.max(1e-12))
+                }
+                _ => None,
+            },
             run_ids,
         });
     }
@@ -337,9 +454,9 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
         dt_s: plan.dt,
         method: "paper scenario, process engine, --pace max; runs alternate without a tap, \
                  with two taps on records (one reading every message, one attached and never \
-                 reading), with USV 2 driven by `shoal agent --join` and by the Python \
-                 pd_follower example; ticks/s = ticks / tick-loop wall time, median over \
-                 repeats"
+                 reading), with USV 2 driven by `shoal agent --join`, by the Python \
+                 pd_follower example and through the zenoh bridge (loopback, veth); ticks/s = \
+                 ticks / tick-loop wall time, median over repeats"
             .into(),
         elapsed_s: started.elapsed().as_secs_f64(),
     };
@@ -372,6 +489,12 @@ fn checks(rs: &[TapsResult]) -> Vec<Check> {
                 1.0,
                 digest,
             )),
+            "USV 2 zenoh lo" | "USV 2 zenoh veth" => out.push(Check::at_least(
+                "trace with USV 2 over zenoh = all internal (share)",
+                same,
+                1.0,
+                digest,
+            )),
             "USV 2 in Python" => out.push(Check::at_least(
                 "Python agent: the same trace in every repeat (share)",
                 same,
@@ -399,19 +522,21 @@ impl TapsReport {
         let _ = writeln!(s, "{}", self.hardware.summary());
         let _ = writeln!(
             s,
-            "{:<16} {:>12} {:>8} {:>14} {:>12} {:>6}",
-            "row", "ticks/s", "ratio", "tap messages", "tap missed", "trace"
+            "{:<16} {:>12} {:>8} {:>14} {:>12} {:>6} {:>16}",
+            "row", "ticks/s", "ratio", "tap messages", "tap missed", "trace", "+µs/tick (2 hops)"
         );
         for r in &self.results {
             let _ = writeln!(
                 s,
-                "{:<16} {:>12.0} {:>8.3} {:>14} {:>12} {:>6}",
+                "{:<16} {:>12.0} {:>8.3} {:>14} {:>12} {:>6} {:>16}",
                 r.taps,
                 r.ticks_per_s,
                 r.ratio_to_none,
                 r.tap_messages,
                 r.tap_missed,
-                if r.same_trace { "same" } else { "DIFF" }
+                if r.same_trace { "same" } else { "DIFF" },
+                r.added_us_per_tick
+                    .map_or_else(|| "–".to_string(), |us| format!("{us:.1}"))
             );
         }
         write_footer(
