@@ -65,17 +65,7 @@ impl ChildProc {
             .stdout(Stdio::null())
             .stderr(Stdio::from(err))
             .process_group(0);
-        // SAFETY: prctl is async-signal-safe; this runs between fork and exec in the child.
-        unsafe {
-            cmd.pre_exec(|| {
-                // Dies with the orchestrator even if it is SIGKILLed; the stdin watch is the
-                // second line of defence.
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            });
-        }
+        dies_with_us(&mut cmd);
         let mut child = cmd.spawn()?;
         let mut stdin = child.stdin.take();
         if let Some(s) = stdin.as_mut()
@@ -174,6 +164,20 @@ fn signal_name(sig: i32) -> &'static str {
     }
 }
 
+/// The child `cmd` starts dies with the orchestrator even if it is SIGKILLed (the stdin watch is
+/// the second line of defence).
+fn dies_with_us(cmd: &mut Command) {
+    // SAFETY: prctl is async-signal-safe; this runs between fork and exec in the child.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
 /// The zenoh bridge of a run opened to the network (`shoal run --listen`): not part of the
 /// lockstep, so not a `ChildProc`. It is started once the run's services exist, and stopped
 /// (stdin closed, then SIGKILL after `grace`) before the run's files are removed.
@@ -190,8 +194,8 @@ pub(crate) const BRIDGE_LISTENING: &str = "listening";
 const BRIDGE_STARTUP: Duration = Duration::from_secs(15);
 
 impl BridgeProc {
-    /// Start `shoal bridge --run RUN_ID --listen ENDPOINT --users FILE` and wait until it listens; the error
-    /// is the bridge's own one-line reason (from `logs/bridge.log`).
+    /// Start `shoal bridge --run RUN_ID --listen ENDPOINT --users FILE` and wait until it
+    /// listens; the error is the bridge's own one-line reason (from `logs/bridge.log`).
     pub(crate) fn start(
         exe: &Path,
         logs: &Path,
@@ -231,15 +235,7 @@ impl BridgeProc {
             .stdout(Stdio::piped())
             .stderr(Stdio::from(err))
             .process_group(0);
-        // SAFETY: prctl is async-signal-safe; this runs between fork and exec in the child.
-        unsafe {
-            cmd.pre_exec(|| {
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            });
-        }
+        dies_with_us(&mut cmd);
         let mut child = cmd
             .spawn()
             .map_err(|e| format!("cannot start the zenoh bridge: {e}"))?;

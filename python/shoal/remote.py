@@ -113,7 +113,7 @@ def open_session(connect: str, secret: str) -> Any:
                 raise ShoalError(f"no session at {connect} within {CONNECT_PATIENCE_S:.0f} s: "
                                  f"nothing listens there, or it refused the secret ({reason})"
                                  ) from e
-            time.sleep(0.1)
+            time.sleep(0.5)  # not faster: the bridge logs every session it refuses
 
 
 class _Inbox:

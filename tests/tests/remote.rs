@@ -388,7 +388,7 @@ fn a_run_whose_endpoint_is_taken_fails_at_start_up_naming_it() {
 }
 
 #[test]
-fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
+fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds_beside_a_stopped_one() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let scenario = every_tick_scenario(tmp.path());
     let dir = tmp.path().join("run");
@@ -405,6 +405,21 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
         &format!("--listen={endpoint}"),
     ]);
     let (tap, _) = secrets(&run, 0);
+    // A second remote reader, stopped for the whole run: the bridge drops what it cannot take.
+    let stopped = Reaped::new(
+        python(&[
+            "-m",
+            "shoal.remote",
+            &run.run_id,
+            "--connect",
+            &endpoint,
+            "--secret",
+            &tap,
+            "--records",
+        ])
+        .spawn()
+        .expect("python3"),
+    );
     let reader = python(&[
         "-m",
         "shoal.remote",
@@ -422,6 +437,7 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
     let pid = reader.id();
     // It is a client of the bridge's zenoh session, never of the run's shared memory.
     std::thread::sleep(Duration::from_secs(2));
+    send_signal(stopped.id(), "STOP");
     let (_, shared) = maps_of(pid, &run.run_id);
     assert!(
         shared.is_empty(),
@@ -430,6 +446,8 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds() {
     let (code, stderr, _) = run.wait(Duration::from_secs(120));
     assert_eq!(code, Some(0), "{stderr}");
     let out = reader.output();
+    send_signal(stopped.id(), "CONT");
+    drop(stopped);
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(0), "{err}");
@@ -616,6 +634,26 @@ fn without_the_runs_secrets_nobody_joins_taps_or_publishes_and_the_run_is_unaffe
         err.contains("the run refused the join: this secret admits USV 2, not AUV 3"),
         "{err}"
     );
+    // The protocol version is checked over zenoh as over iceoryx2.
+    let out = Command::new(shoal_bin())
+        .args([
+            "agent",
+            "--join",
+            &run.run_id,
+            "--vehicle",
+            "USV 2",
+            "--connect",
+            &endpoint,
+        ])
+        .args(["--secret", usv2, "--protocol-version", "99"])
+        .output()
+        .expect("shoal agent");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("protocol version 99 is not this run's"),
+        "{err}"
+    );
     // The real agents join; beside them, a client with no credential, one with USV 2's and one
     // with the taps' try to tap, to join as AUV 3 and to command AUV 3 for the whole run.
     let mut agents = [
@@ -669,4 +707,8 @@ fn without_the_runs_secrets_nobody_joins_taps_or_publishes_and_the_run_is_unaffe
     assert_eq!(lines.get(3), Some(&"auv3-ticks 0"), "{tap_user}");
     // Nothing of it reached the run: the all-local run's digests.
     assert_eq!(digests(&remote), digests(&local));
+    // The bridge logged both refusals: the wrong password and the session without one.
+    let log = std::fs::read_to_string(remote.join("logs/bridge.log")).expect("bridge.log");
+    assert!(log.contains("Invalid password"), "{log}");
+    assert!(log.contains("Expected extension"), "{log}");
 }

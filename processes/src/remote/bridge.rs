@@ -70,17 +70,18 @@ fn serve(run_id: &str, listen: &str, users: &std::path::Path) -> Result<(), Brid
             }
         }
     };
-    let names: Vec<String> = std::fs::read_to_string(users)
+    let admitted: Vec<String> = std::fs::read_to_string(users)
         .map_err(|e| BridgeError::Other(format!("{}: {e}", users.display())))?
         .lines()
         .filter_map(|l| Some(l.split_once(':')?.0.trim().to_string()))
         .collect();
+    log_refusals();
     let gone = Arc::new(AtomicBool::new(false));
     watch_stdin(gone.clone());
     let session = open_session(&Side::Listen {
         endpoint: listen,
         users,
-        acl: access_control(run_id, &names),
+        acl: access_control(run_id, &admitted),
     })?;
     let _alive = session
         .liveliness()
@@ -113,6 +114,21 @@ fn serve(run_id: &str, listen: &str, users: &std::path::Path) -> Result<(), Brid
         }
     }
     Ok(())
+}
+
+/// zenoh turns away a peer with no or a wrong password while it establishes the link, below the
+/// session API, and says why only in its own log: that part of its log goes to our stderr
+/// (`logs/bridge.log`), one line a refusal.
+fn log_refusals() {
+    let filter = tracing_subscriber::EnvFilter::new(
+        "off,zenoh_transport::unicast::establishment::accept=debug",
+    );
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .with_target(false)
+        .try_init();
 }
 
 /// The orchestrator holds our stdin open for the run; EOF means the run is over (or the

@@ -65,7 +65,8 @@ fn drive(
             credential: &credential,
         }) {
             Ok(s) => break s,
-            Err(_) if Instant::now() < until => std::thread::sleep(Duration::from_millis(100)),
+            // Not faster: the bridge logs every session it refuses.
+            Err(_) if Instant::now() < until => std::thread::sleep(Duration::from_millis(500)),
             Err(e) => {
                 return Err((
                     2,
