@@ -443,3 +443,33 @@ impl Drop for Reaped {
         }
     }
 }
+
+/// Check every line a tap printed with `--precise` (`tick K t T s | ID KIND x X y Y | …`)
+/// against the run's `trajectory.csv` in `dir`, bit for bit, `vehicles` to a line; returns how
+/// many lines (ticks) it read.
+pub fn tap_lines_match_trajectory(stdout: &str, dir: &Path, vehicles: usize) -> usize {
+    let recorded = trajectory_xy(dir);
+    let mut ticks = 0;
+    for line in stdout.lines() {
+        let mut parts = line.split(" | ");
+        let tick: u64 = parts
+            .next()
+            .and_then(|h| h.split_whitespace().nth(1))
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("not a tap line: {line}"));
+        let mut seen = 0;
+        for v in parts {
+            let f: Vec<&str> = v.split_whitespace().collect();
+            let id: u32 = f[0].parse().expect("id");
+            let read: (f64, f64) = (f[3].parse().expect("x"), f[5].parse().expect("y"));
+            let row = recorded
+                .get(&(tick, id))
+                .unwrap_or_else(|| panic!("tick {tick} vehicle {id} is not in trajectory.csv"));
+            assert_eq!(read, *row, "tick {tick} vehicle {id}");
+            seen += 1;
+        }
+        assert_eq!(seen, vehicles, "tick {tick}: {line}");
+        ticks += 1;
+    }
+    ticks
+}

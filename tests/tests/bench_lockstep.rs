@@ -346,13 +346,32 @@ fn taps_quick_json_has_every_row_with_the_same_trace_and_a_tap_that_read() {
     assert!(!text(&doc["hardware"], "cpu").is_empty(), "{doc}");
     let rows = doc["results"].as_array().expect("results");
     let labels: Vec<&str> = rows.iter().map(|r| text(r, "taps")).collect();
-    assert_eq!(
-        labels,
-        ["none", "2 taps", "USV 2 joined", "USV 2 in Python"]
-    );
+    let mut expected = vec!["none", "2 taps", "USV 2 joined", "USV 2 in Python"];
+    if cfg!(feature = "zenoh") {
+        expected.push("USV 2 zenoh lo");
+        // The veth row needs `ip netns` (root); where it is refused the bench says so.
+        let refused = doc["notes"].as_array().is_some_and(|notes| {
+            notes.iter().any(|n| {
+                n.as_str()
+                    .is_some_and(|n| n.starts_with("no `USV 2 zenoh veth` row: "))
+            })
+        });
+        if !refused {
+            expected.push("USV 2 zenoh veth");
+        }
+    }
+    assert_eq!(labels, expected);
     // USV 2 joined by hand traces the all-internal run; the Python agent is another controller.
     assert_eq!(rows[2]["trace_digest"], rows[0]["trace_digest"]);
     assert_ne!(rows[3]["trace_digest"], rows[0]["trace_digest"]);
+    // Over zenoh it is the built-in agent again, one round trip a tick further away.
+    for r in &rows[4..] {
+        assert_eq!(r["trace_digest"], rows[0]["trace_digest"], "{r}");
+        assert!(r["added_us_per_tick"].is_f64(), "{r}");
+    }
+    for r in &rows[..4] {
+        assert!(r["added_us_per_tick"].is_null(), "{r}");
+    }
     for r in rows {
         assert_eq!(r["same_trace"].as_bool(), Some(true), "{r}");
         assert!(num(r, "ticks_per_s") > 0.0, "{r}");

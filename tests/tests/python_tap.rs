@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use shoal_tests::{
     Background, eventually, every_tick_scenario, metrics, python, send_signal, shoal, shoal_bin,
-    trajectory_xy, wait_or_kill,
+    tap_lines_match_trajectory, trajectory_xy, wait_or_kill,
 };
 
 /// The run's entry in `shoal ps --json`, once its recorder has passed tick 0 (its services exist).
@@ -211,39 +211,8 @@ fn a_records_tap_misses_no_tick_and_reads_exactly_what_was_recorded_beside_a_sto
     // It attached after tick 0 and read every tick from there to the last (2000: t = 20 s).
     assert!(err.contains(" 0 missed"), "{err}");
     assert!(err.contains("..2000, "), "{err}");
-    let recorded = trajectory_xy(&dir);
-    let mut compared = 0;
-    for line in stdout.lines() {
-        let mut parts = line.split(" | ");
-        let tick: u64 = parts
-            .next()
-            .expect("head")
-            .split_whitespace()
-            .nth(1)
-            .expect("tick")
-            .parse()
-            .expect("tick");
-        for v in parts {
-            let f: Vec<&str> = v.split_whitespace().collect();
-            let id: u32 = f[0].parse().expect("id");
-            let read: (f64, f64) = (f[3].parse().expect("x"), f[5].parse().expect("y"));
-            let row = recorded
-                .get(&(tick, id))
-                .unwrap_or_else(|| panic!("tick {tick} vehicle {id} is not in trajectory.csv"));
-            assert_eq!(read, *row, "tick {tick} vehicle {id}");
-            compared += 1;
-        }
-    }
-    assert_eq!(
-        compared,
-        3 * stdout.lines().count(),
-        "three vehicles a tick"
-    );
-    assert!(
-        stdout.lines().count() >= 100,
-        "{} ticks read",
-        stdout.lines().count()
-    );
+    let ticks = tap_lines_match_trajectory(&stdout, &dir, 3);
+    assert!(ticks >= 100, "{ticks} ticks read");
 
     // The stopped tap changed nothing: the same run without any tap has the same digests.
     let alone = tmp.path().join("alone");

@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use shoal_tests::{
     Background, Reaped, eventually, every_tick_scenario, metrics, python, repo_path, send_signal,
-    shoal, shoal_bin, trajectory_xy, wait_or_kill,
+    shoal, shoal_bin, tap_lines_match_trajectory, wait_or_kill,
 };
 
 fn digests(dir: &Path) -> (String, String) {
@@ -172,76 +172,13 @@ fn usv_2_driven_over_zenoh_on_loopback_gives_the_all_local_digests_and_events() 
     assert!(events(&remote) == events(&local), "events.csv differs");
 }
 
-/// A network namespace with a veth pair to this one (10.231.x.1 here, .2 there), removed on
-/// drop. None where the machine does not allow it (not root, no `ip`).
-struct Netns {
-    name: String,
-    host_ip: String,
-}
-
-impl Netns {
-    fn create() -> Result<Self, String> {
-        let tag = std::process::id() % 250 + 1;
-        let name = format!("shoal-test-{}", std::process::id());
-        let (host, peer) = (format!("shv{tag}a"), format!("shv{tag}b"));
-        let host_ip = format!("10.231.{tag}.1");
-        let ns = Self {
-            name: name.clone(),
-            host_ip: host_ip.clone(),
-        };
-        let peer_ip = format!("10.231.{tag}.2/24");
-        let host_cidr = format!("{host_ip}/24");
-        let steps: [&[&str]; 8] = [
-            &["ip", "netns", "add", &name],
-            &[
-                "ip", "link", "add", &host, "type", "veth", "peer", "name", &peer,
-            ],
-            &["ip", "link", "set", &peer, "netns", &name],
-            &["ip", "addr", "add", &host_cidr, "dev", &host],
-            &["ip", "link", "set", &host, "up"],
-            &[
-                "ip", "netns", "exec", &name, "ip", "addr", "add", &peer_ip, "dev", &peer,
-            ],
-            &[
-                "ip", "netns", "exec", &name, "ip", "link", "set", &peer, "up",
-            ],
-            &[
-                "ip", "netns", "exec", &name, "ip", "link", "set", "lo", "up",
-            ],
-        ];
-        for step in steps {
-            let out = Command::new(step[0])
-                .args(&step[1..])
-                .output()
-                .map_err(|e| format!("{}: {e}", step.join(" ")))?;
-            if !out.status.success() {
-                return Err(format!(
-                    "{}: {}",
-                    step.join(" "),
-                    String::from_utf8_lossy(&out.stderr).trim()
-                ));
-            }
-        }
-        Ok(ns)
-    }
-}
-
-impl Drop for Netns {
-    fn drop(&mut self) {
-        // Deleting the namespace deletes its end of the pair, and with it ours.
-        let _ = Command::new("ip")
-            .args(["netns", "delete", &self.name])
-            .output();
-    }
-}
-
 #[test]
 fn a_remote_agent_in_its_own_network_and_mount_namespaces_maps_nothing_of_the_run_and_gives_its_digests()
  {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (local, remote) = (tmp.path().join("local"), tmp.path().join("remote"));
     local_reference(&local);
-    let ns = Netns::create();
+    let ns = shoal_processes::remote::netns::VethNamespace::create("test");
     // Inside: `ip netns exec` joins the namespace, `unshare --mount` gives the agent a mount
     // namespace of its own with a fresh tmpfs on /dev/shm; every step execs, so the child's pid
     // is the agent's.
@@ -387,6 +324,16 @@ fn a_run_whose_endpoint_is_taken_fails_at_start_up_naming_it() {
     drop(holder);
 }
 
+/// `python3 -m shoal.remote RUN --connect ENDPOINT --secret TAP --records [--precise]`.
+fn zenoh_tap(run_id: &str, endpoint: &str, secret: &str, precise: bool) -> Reaped {
+    let mut args = vec!["-m", "shoal.remote", run_id, "--connect", endpoint];
+    args.extend(["--secret", secret, "--records"]);
+    if precise {
+        args.push("--precise");
+    }
+    Reaped::new(python(&args).spawn().expect("python3"))
+}
+
 #[test]
 fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds_beside_a_stopped_one() {
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -406,34 +353,8 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds_beside_a_stop
     ]);
     let (tap, _) = secrets(&run, 0);
     // A second remote reader, stopped for the whole run: the bridge drops what it cannot take.
-    let stopped = Reaped::new(
-        python(&[
-            "-m",
-            "shoal.remote",
-            &run.run_id,
-            "--connect",
-            &endpoint,
-            "--secret",
-            &tap,
-            "--records",
-        ])
-        .spawn()
-        .expect("python3"),
-    );
-    let reader = python(&[
-        "-m",
-        "shoal.remote",
-        &run.run_id,
-        "--connect",
-        &endpoint,
-        "--secret",
-        &tap,
-        "--records",
-        "--precise",
-    ])
-    .spawn()
-    .map(Reaped::new)
-    .expect("python3");
+    let stopped = zenoh_tap(&run.run_id, &endpoint, &tap, false);
+    let reader = zenoh_tap(&run.run_id, &endpoint, &tap, true);
     let pid = reader.id();
     // It is a client of the bridge's zenoh session, never of the run's shared memory.
     std::thread::sleep(Duration::from_secs(2));
@@ -454,29 +375,7 @@ fn the_python_zenoh_tap_reads_every_tick_that_trajectory_csv_holds_beside_a_stop
     // Every tick from the one it first read to the last (2000: t = 20 s), none missed.
     assert!(err.contains(" 0 missed"), "{err}");
     assert!(err.contains("..2000, "), "{err}");
-    let recorded = trajectory_xy(&dir);
-    let mut ticks = 0;
-    for line in stdout.lines() {
-        let mut parts = line.split(" | ");
-        let tick: u64 = parts
-            .next()
-            .and_then(|h| h.split_whitespace().nth(1))
-            .and_then(|t| t.parse().ok())
-            .unwrap_or_else(|| panic!("not a tap line: {line}"));
-        let mut vehicles = 0;
-        for v in parts {
-            let f: Vec<&str> = v.split_whitespace().collect();
-            let id: u32 = f[0].parse().expect("id");
-            let read: (f64, f64) = (f[3].parse().expect("x"), f[5].parse().expect("y"));
-            let row = recorded
-                .get(&(tick, id))
-                .unwrap_or_else(|| panic!("tick {tick} vehicle {id} is not in trajectory.csv"));
-            assert_eq!(read, *row, "tick {tick} vehicle {id}");
-            vehicles += 1;
-        }
-        assert_eq!(vehicles, 3, "tick {tick}");
-        ticks += 1;
-    }
+    let ticks = tap_lines_match_trajectory(&stdout, &dir, 3);
     // At 5x (500 ticks/s) Python's start-up costs a few hundred ticks, not the run.
     assert!(ticks >= 1000, "{ticks} ticks read");
 }

@@ -3,7 +3,7 @@
 
 use shoal_agents::AgentOutput;
 use shoal_protocol::lockstep::SampleMsg;
-use shoal_protocol::{Command, Delivery, StateSample, VehicleState};
+use shoal_protocol::{Command, Delivery, VehicleState};
 use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
 
 /// Bridge → remote agent: tick k's inputs. Followed by `deliveries` × `Delivery`.
@@ -79,7 +79,7 @@ pub(crate) fn encode_out(k: u64, id: u32, compute_ns: u32, out: &AgentOutput) ->
             tick: k,
             sender: id,
             triggered: out.sample.is_some() as u32,
-            sample: out.sample.unwrap_or(EMPTY_SAMPLE),
+            sample: out.sample.unwrap_or(crate::roles::agent::EMPTY_SAMPLE),
         },
     }
     .as_bytes()
@@ -104,16 +104,6 @@ pub(crate) fn decode_out(bytes: &[u8]) -> Result<(u64, AgentOutput), String> {
         },
     ))
 }
-
-const EMPTY_SAMPLE: StateSample = StateSample {
-    sender: 0,
-    hold: 0,
-    seq: 0,
-    t_sent: 0.0,
-    eta: [0.0; 6],
-    eta_dot: [0.0; 6],
-    leader: shoal_protocol::LeaderEstimate::NONE,
-};
 
 #[cfg(test)]
 mod tests {

@@ -230,7 +230,7 @@ pub(crate) fn run_with(
 }
 
 /// The sample slot of a sample message whose `triggered` is 0 (the channel ignores it).
-const EMPTY_SAMPLE: StateSample = StateSample {
+pub(crate) const EMPTY_SAMPLE: StateSample = StateSample {
     sender: 0,
     hold: 0,
     seq: 0,
