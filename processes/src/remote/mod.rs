@@ -21,7 +21,7 @@ pub fn key(run_id: &str, rest: &str) -> String {
     format!("shoal/{run_id}/{rest}")
 }
 
-/// What the bridge republishes, and its key under the run's prefix: (iceoryx2 service, key).
+/// The services the bridge republishes, each on the key of its own name under the run's prefix.
 pub const TAPPED: [&str; 3] = [
     shoal_protocol::names::STATES,
     shoal_protocol::names::RECORDS,
