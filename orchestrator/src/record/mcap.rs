@@ -19,11 +19,14 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
+use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use foxglove::messages::{FrameTransforms, PoseInFrame, SceneUpdate};
-use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
+use foxglove::{
+    Context, McapCompression, McapWriteOptions, McapWriterHandle, PartialMetadata, RawChannel,
+};
 use serde::Serialize;
 use shoal_engine::{Member, Role, Roster};
 use shoal_protocol::time::tick_time;
@@ -48,6 +51,12 @@ pub(crate) enum McapError {
     },
     #[error("{}: {msg}", path.display())]
     Write { path: PathBuf, msg: String },
+    #[error("{}: encoding a message on {topic}: {msg}", path.display())]
+    Encode {
+        path: PathBuf,
+        topic: String,
+        msg: String,
+    },
     #[error(
         "{}: tick {k}: {got} vehicle records, the roster has {expected} vehicles",
         path.display()
@@ -125,23 +134,53 @@ impl Seek for WatchedFile {
     }
 }
 
-/// One typed channel and the messages written on it.
+/// A message the SDK's encoder refused (it cannot, into a growing buffer; kept typed anyway).
+struct EncodeFailed {
+    topic: String,
+    msg: String,
+}
+
+/// One channel of messages of type `T` and the messages written on it. Each message is encoded
+/// into a buffer kept across messages and logged as bytes: the SDK's typed `log` encodes into a
+/// fresh small-vector buffer that checks its capacity at every byte written, which cost the
+/// writer's thread a fifth of its time (docs/decisions.md, "Outputs").
 struct Counted<T: foxglove::Encode> {
-    chan: Channel<T>,
+    chan: Arc<RawChannel>,
+    buf: Vec<u8>,
     n: u64,
+    _message: PhantomData<fn(&T)>,
 }
 
 impl<T: foxglove::Encode> Counted<T> {
-    fn new(ctx: &Arc<Context>, topic: String, meta: BTreeMap<String, String>) -> Self {
-        Self {
-            chan: ctx.channel_builder(topic).metadata(meta).build::<T>(),
+    fn new(
+        ctx: &Arc<Context>,
+        topic: String,
+        meta: BTreeMap<String, String>,
+    ) -> Result<Self, foxglove::FoxgloveError> {
+        let chan = ctx
+            .channel_builder(topic)
+            .metadata(meta)
+            .message_encoding(T::get_message_encoding())
+            .schema(T::get_schema())
+            .build_raw()?;
+        Ok(Self {
+            chan,
+            buf: Vec::with_capacity(1024),
             n: 0,
-        }
+            _message: PhantomData,
+        })
     }
 
-    fn log(&mut self, msg: &T, ns: u64) {
-        self.chan.log_with_time(msg, ns);
+    fn log(&mut self, msg: &T, ns: u64) -> Result<(), EncodeFailed> {
+        self.buf.clear();
+        msg.encode(&mut self.buf).map_err(|e| EncodeFailed {
+            topic: self.chan.topic().to_string(),
+            msg: e.to_string(),
+        })?;
+        self.chan
+            .log_with_meta(&self.buf, PartialMetadata::with_log_time(ns));
         self.n += 1;
+        Ok(())
     }
 
     fn count(&self, counts: &mut BTreeMap<String, u64>) {
@@ -312,28 +351,28 @@ impl McapRecorder {
         let mut states = Vec::new();
         for n in roster.vehicles() {
             let mut meta = member_meta(n);
-            poses.push(Counted::new(&ctx, pose_topic(n.id), meta.clone()));
+            poses.push(Counted::new(&ctx, pose_topic(n.id), meta.clone()).map_err(sdk)?);
             meta.insert("channels".into(), n.kind.actuator_names().join(","));
-            states.push(Counted::new(&ctx, state_topic(n.id), meta));
+            states.push(Counted::new(&ctx, state_topic(n.id), meta).map_err(sdk)?);
         }
         let none = BTreeMap::new;
         Ok(Self {
             path: path.to_path_buf(),
             writer: Some(writer),
-            error,
+            error: error.clone(),
             dt,
             scene: SceneState::new(roster),
-            leader: Counted::new(&ctx, pose_topic(0), leader_meta),
+            leader: Counted::new(&ctx, pose_topic(0), leader_meta).map_err(sdk)?,
             poses,
             states,
-            tf: Counted::new(&ctx, TF_TOPIC.into(), none()),
-            scene_chan: Counted::new(&ctx, SCENE_TOPIC.into(), none()),
-            trigger: Counted::new(&ctx, TRIGGER_TOPIC.into(), none()),
-            delivery: Counted::new(&ctx, DELIVERY_TOPIC.into(), none()),
-            loss: Counted::new(&ctx, LOSS_TOPIC.into(), none()),
-            fault: Counted::new(&ctx, FAULT_TOPIC.into(), none()),
-            topology: Counted::new(&ctx, TOPOLOGY_TOPIC.into(), none()),
-            other: Counted::new(&ctx, OTHER_TOPIC.into(), none()),
+            tf: Counted::new(&ctx, TF_TOPIC.into(), none()).map_err(sdk)?,
+            scene_chan: Counted::new(&ctx, SCENE_TOPIC.into(), none()).map_err(sdk)?,
+            trigger: Counted::new(&ctx, TRIGGER_TOPIC.into(), none()).map_err(sdk)?,
+            delivery: Counted::new(&ctx, DELIVERY_TOPIC.into(), none()).map_err(sdk)?,
+            loss: Counted::new(&ctx, LOSS_TOPIC.into(), none()).map_err(sdk)?,
+            fault: Counted::new(&ctx, FAULT_TOPIC.into(), none()).map_err(sdk)?,
+            topology: Counted::new(&ctx, TOPOLOGY_TOPIC.into(), none()).map_err(sdk)?,
+            other: Counted::new(&ctx, OTHER_TOPIC.into(), none()).map_err(sdk)?,
             _ctx: ctx,
         })
     }
@@ -377,17 +416,22 @@ impl McapRecorder {
             });
         }
         let f = self.scene.frame(tick_time(k, self.dt), leader_eta, records);
-        self.leader.log(&f.leader_pose, f.ns);
-        self.tf.log(&f.transforms, f.ns);
+        let enc = |e: EncodeFailed| McapError::Encode {
+            path: self.path.clone(),
+            topic: e.topic,
+            msg: e.msg,
+        };
+        self.leader.log(&f.leader_pose, f.ns).map_err(enc)?;
+        self.tf.log(&f.transforms, f.ns).map_err(enc)?;
         for ((pose, state), (p, s)) in f
             .vehicles
             .iter()
             .zip(self.poses.iter_mut().zip(self.states.iter_mut()))
         {
-            p.log(pose, f.ns);
-            s.log(state, f.ns);
+            p.log(pose, f.ns).map_err(enc)?;
+            s.log(state, f.ns).map_err(enc)?;
         }
-        self.scene_chan.log(&f.scene, f.ns);
+        self.scene_chan.log(&f.scene, f.ns).map_err(enc)?;
         self.check()
     }
 
@@ -407,7 +451,12 @@ impl McapRecorder {
                 }
                 None => &mut self.other,
             };
-            chan.log(&ShoalEvent::of(e, tick_time(e.tick, self.dt)), ns);
+            chan.log(&ShoalEvent::of(e, tick_time(e.tick, self.dt)), ns)
+                .map_err(|e| McapError::Encode {
+                    path: self.path.clone(),
+                    topic: e.topic,
+                    msg: e.msg,
+                })?;
         }
         self.check()
     }
