@@ -22,6 +22,8 @@ use std::io;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
+use crossbeam::channel::{Receiver, Sender, bounded};
+
 use shoal_agents::{LeaderReference, LeaderState};
 use shoal_engine::{Member, Roster, TickSink};
 use shoal_protocol::time::{period_ticks, tick_time};
@@ -107,7 +109,13 @@ pub(crate) struct Recorder {
     /// The first failure of a file sink. The sink is dropped and the others go on, so that an
     /// interrupted run still gets its metrics; the engine reads this and stops the run.
     failure: Arc<Mutex<Option<String>>>,
+    /// On its thread: where a recorded tick's buffers go back to the engine's side for the next
+    /// tick (see [`RecorderThread`]).
+    spare: Option<Sender<TickBuffers>>,
 }
+
+/// A tick's records and events as they cross to the recorder's thread.
+type TickBuffers = (Vec<VehicleRecord>, Vec<Event>);
 
 /// ‖p_i − p₀ − h_i‖, the error every metric uses (docs/design.md §4).
 fn true_error(kind: VehicleKind, state: &VehicleState, lead: &LeaderState, h: &[f64; 3]) -> f64 {
@@ -148,6 +156,7 @@ impl Recorder {
             recorded: 0,
             finished: false,
             failure: Arc::new(Mutex::new(None)),
+            spare: None,
             vehicles,
             setup,
         }
@@ -457,7 +466,14 @@ impl Worker for Recorder {
 
     fn item(&mut self, item: RecorderInput) -> io::Result<()> {
         match item {
-            RecorderInput::Tick { k, records, events } => self.tick(k, &records, &events),
+            RecorderInput::Tick { k, records, events } => {
+                self.tick(k, &records, &events)?;
+                if let Some(spare) = &self.spare {
+                    // A full pool means the engine is ahead: these buffers are freed instead.
+                    let _ = spare.try_send((records, events));
+                }
+                Ok(())
+            }
             RecorderInput::AddFault(f) => {
                 self.add_fault(f);
                 Ok(())
@@ -481,15 +497,23 @@ impl Worker for Recorder {
 const BATCH_TICKS: usize = 128;
 
 /// The recorder on its own thread: formatting the CSV rows and hashing the trace cost about as
-/// much as stepping the cores, so the engine hands them over in batches and keeps going.
+/// much as stepping the cores, so the engine hands them over in batches and keeps going. A tick's
+/// buffers come back once recorded and carry a later tick: allocated on one thread and freed on
+/// the other, they cost the engine's thread a tenth of its time in glibc's allocator (perf,
+/// docs/decisions.md "Outputs").
 pub(crate) struct RecorderThread {
     thread: Threaded<Recorder>,
     failure: Arc<Mutex<Option<String>>>,
+    spare: Receiver<TickBuffers>,
 }
+
+/// Recorded ticks' buffers kept for reuse: two batches, what the engine fills while the recorder
+/// records the batch before.
+const SPARE_TICKS: usize = 2 * BATCH_TICKS;
 
 impl RecorderThread {
     /// Start `recorder` on its thread.
-    pub(crate) fn spawn(recorder: Recorder) -> io::Result<Self> {
+    pub(crate) fn spawn(mut recorder: Recorder) -> io::Result<Self> {
         // A live view needs the ticks while they are fresh: a batch is handed over after at most
         // a few milliseconds even when it is not full (at `--pace realtime` 128 ticks are 1.28 s).
         let max_delay = recorder
@@ -497,8 +521,15 @@ impl RecorderThread {
             .is_some()
             .then(|| std::time::Duration::from_secs_f64(0.5 / live::LIVE_HZ));
         let failure = recorder.failure.clone();
-        Threaded::spawn_with_delay(recorder, "recorder", BATCH_TICKS, 64, max_delay)
-            .map(|thread| Self { thread, failure })
+        let (spare_tx, spare) = bounded(SPARE_TICKS);
+        recorder.spare = Some(spare_tx);
+        Threaded::spawn_with_delay(recorder, "recorder", BATCH_TICKS, 64, max_delay).map(|thread| {
+            Self {
+                thread,
+                failure,
+                spare,
+            }
+        })
     }
 
     /// A file sink failed: the run must stop (with the recording closed where it stands).
@@ -516,10 +547,15 @@ impl RecorderThread {
         records: &[VehicleRecord],
         events: &[Event],
     ) -> io::Result<()> {
+        let (mut r, mut e) = self.spare.try_recv().unwrap_or_default();
+        r.clear();
+        r.extend_from_slice(records);
+        e.clear();
+        e.extend_from_slice(events);
         self.thread.push(RecorderInput::Tick {
             k,
-            records: records.to_vec(),
-            events: events.to_vec(),
+            records: r,
+            events: e,
         })?;
         self.check()
     }
