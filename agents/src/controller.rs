@@ -9,7 +9,7 @@
 
 use nalgebra::{Const, DVector, Dyn, OMatrix, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
-use shoal_plant::{Dynamics, Singularity};
+use shoal_plant::{AttitudeTerms, Dynamics};
 
 /// Controller gains and adaptation settings (docs/scenario.md `[control]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -230,18 +230,22 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
         }
     }
 
+    /// The nominal model M̂.
+    pub(crate) fn nominal(&self) -> &M {
+        &self.nominal
+    }
+
     /// One tick (docs/design.md §5.9): τ_k from eq. 24, then one Euler step of the Ŵ law
-    /// (eq. 26), of the Λ̂ law (eq. 25 corrected) and of the auxiliary system. `eta`, `nu` are
-    /// the vehicle's own native state, `j` = J(η) and `j_inv` its inverse (the caller has them
-    /// already). Fails only where the nominal model's J̇ν is singular (feed-forward `nominal`).
+    /// (eq. 26), of the Λ̂ law (eq. 25 corrected) and of the auxiliary system. `nu` is the
+    /// vehicle's own native body velocity and `at` the nominal model's attitude terms at its
+    /// (η, ν) (the caller has them already: it needs J for η̇).
     pub(crate) fn step(
         &mut self,
-        eta: &SVector<f64, N>,
         nu: &SVector<f64, N>,
-        j: &SMatrix<f64, N, N>,
-        j_inv: &SMatrix<f64, N, N>,
+        at: &AttitudeTerms<N>,
         err: &FormationError<N>,
-    ) -> Result<ControlOutput<N>, Singularity> {
+    ) -> ControlOutput<N> {
+        let (j, j_inv) = (&at.j, &at.j_inv);
         let g = self.gains;
         let m_hat = *self.nominal.mass();
 
@@ -260,11 +264,8 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
             Feedforward::Nominal => {
                 // f̂ = J M̂⁻¹(−C(ν)ν − D(ν)ν − g(η)) + J̇ν, ground velocity: the controller does
                 // not know the current.
-                let forces = -self.nominal.coriolis(nu)
-                    - self.nominal.damping(nu)
-                    - self.nominal.restoring(eta);
-                let f_hat = j * (self.nominal.mass_inv() * forces)
-                    + self.nominal.kinematics_rate_times(eta, nu)?;
+                let forces = -self.nominal.coriolis(nu) - self.nominal.damping(nu) - at.restoring;
+                let f_hat = j * (self.nominal.mass_inv() * forces) + at.j_dot_nu;
                 f_hat - err.eta_ddot_d + err.e_v * g.k
             }
         };
@@ -338,7 +339,7 @@ impl<const N: usize, M: Dynamics<N>> Daftc<N, M> {
             self.zeta += (taken - self.zeta * g.k_s) * dt;
         }
 
-        Ok(ControlOutput { tau, s, z, bhat })
+        ControlOutput { tau, s, z, bhat }
     }
 }
 
@@ -423,9 +424,8 @@ mod tests {
         nu: &SVector<f64, 3>,
         err: &FormationError<3>,
     ) -> ControlOutput<3> {
-        let j = Otter::new().kinematics(eta).expect("regular");
-        let ji = Otter::new().kinematics_inverse(eta).expect("regular");
-        c.step(eta, nu, &j, &ji, err).expect("regular")
+        let at = Otter::new().attitude_terms(eta, nu).expect("regular");
+        c.step(nu, &at, err)
     }
 
     #[test]

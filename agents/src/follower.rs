@@ -142,8 +142,6 @@ impl Heard {
 /// The follower of one hull with N DOFs around its nominal model M.
 struct FollowerCore<const N: usize, M: Dynamics<N>> {
     cfg: FollowerConfig,
-    /// The hull's kinematics, for η̇ = J(η)ν.
-    hull: M,
     controller: Daftc<N, M>,
     /// The crab guidance of a vehicle with actuator limits (None without `tau_max`).
     crab: Option<CrabGuidance>,
@@ -186,22 +184,12 @@ impl Follower {
         let inner = match cfg.kind {
             VehicleKind::Usv => {
                 let nominal = Otter::new().with_inertia_scale(scale);
-                Inner::Usv(Box::new(FollowerCore::new(
-                    cfg,
-                    Otter::new(),
-                    nominal,
-                    RbfScales::usv(),
-                )))
+                Inner::Usv(Box::new(FollowerCore::new(cfg, nominal, RbfScales::usv())))
             }
             // The controller knows the hull, not a scenario's trim: nominal buoyancy B = W.
             VehicleKind::Auv => {
                 let nominal = Remus100::new(1.0).with_inertia_scale(scale);
-                Inner::Auv(Box::new(FollowerCore::new(
-                    cfg,
-                    Remus100::new(1.0),
-                    nominal,
-                    RbfScales::auv(),
-                )))
+                Inner::Auv(Box::new(FollowerCore::new(cfg, nominal, RbfScales::auv())))
             }
         };
         Self { inner }
@@ -232,7 +220,7 @@ impl Follower {
 }
 
 impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
-    fn new(cfg: FollowerConfig, hull: M, nominal: M, scales: RbfScales<N>) -> Self {
+    fn new(cfg: FollowerConfig, nominal: M, scales: RbfScales<N>) -> Self {
         let tau_max = cfg
             .tau_max
             .as_ref()
@@ -250,7 +238,6 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
         }
         offsets[cfg.id as usize] = cfg.offset_ned_m;
         Self {
-            hull,
             crab: (tau_max.is_some() && cfg.crab == CrabMode::Ilos)
                 .then(|| CrabGuidance::new(cfg.dt)),
             controller: Daftc::new(nominal, cfg.gains, cfg.feedforward, scales, tau_max, cfg.dt),
@@ -282,9 +269,14 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
         let eta_n: SVector<f64, N> = vec_of(eta);
         let nu_n: SVector<f64, N> = vec_of(nu);
         let singular = |_| AgentError::Singularity { vehicle: id, t };
-        let j = self.hull.kinematics(&eta_n).map_err(singular)?;
-        let j_inv = self.hull.kinematics_inverse(&eta_n).map_err(singular)?;
-        let eta_dot_n = j * nu_n;
+        // The nominal model's: J does not depend on the model's parameters, and the controller
+        // needs its g(η) and J̇ν.
+        let at = self
+            .controller
+            .nominal()
+            .attitude_terms(&eta_n, &nu_n)
+            .map_err(singular)?;
+        let eta_dot_n = at.j * nu_n;
 
         let full = self.cfg.kind.full_index();
         let mut eta_full = [0.0; 6];
@@ -303,10 +295,7 @@ impl<const N: usize, M: Dynamics<N>> FollowerCore<N, M> {
             // Until a follower holds any reference it commands τ = 0.
             None => ([0.0; 6], 0.0, 0.0, TELEMETRY_WAITING, [0.0; 6]),
             Some(err) => {
-                let out = self
-                    .controller
-                    .step(&eta_n, &nu_n, &j, &j_inv, &err)
-                    .map_err(singular)?;
+                let out = self.controller.step(&nu_n, &at, &err);
                 (
                     native_of(&out.tau),
                     out.s.norm(),

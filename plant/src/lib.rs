@@ -16,6 +16,6 @@ mod plant_core;
 mod rk4;
 
 pub use limits::{RealActuators, RequiredForce, required_force};
-pub use model::{Dynamics, Otter, Remus100, Singularity};
+pub use model::{AttitudeTerms, Dynamics, Otter, Remus100, Singularity};
 pub use plant_core::{PlantConfig, PlantCore, PlantError, PlantVehicle};
 pub use rk4::rk4_step;

@@ -23,6 +23,21 @@ pub struct Singularity {
     pub theta: f64,
 }
 
+/// Everything at one (η, ν) that depends on the attitude and that a controller needs each tick,
+/// from one evaluation of the attitude's sines and cosines: each field is, bit for bit, what its
+/// own method of [`Dynamics`] returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeTerms<const N: usize> {
+    /// J(η) ([`Dynamics::kinematics`]).
+    pub j: SMatrix<f64, N, N>,
+    /// J(η)⁻¹ ([`Dynamics::kinematics_inverse`]).
+    pub j_inv: SMatrix<f64, N, N>,
+    /// g(η) ([`Dynamics::restoring`]).
+    pub restoring: SVector<f64, N>,
+    /// J̇(η, ν)ν ([`Dynamics::kinematics_rate_times`]).
+    pub j_dot_nu: SVector<f64, N>,
+}
+
 /// Fossen's Euler–Lagrange model of one vehicle with N DOFs (docs/models.md §4), native layout:
 /// η, ν and τ have the vehicle's own N entries (docs/models.md §2). The plant integrates it; the
 /// controller in `shoal-agents` uses a scaled copy as its nominal model.
@@ -48,6 +63,13 @@ pub trait Dynamics<const N: usize> {
         eta: &SVector<f64, N>,
         nu: &SVector<f64, N>,
     ) -> Result<SVector<f64, N>, Singularity>;
+    /// J, J⁻¹, g and J̇ν at once ([`AttitudeTerms`]): the sines and cosines are the costly part of
+    /// each, and the controller needs all four every tick.
+    fn attitude_terms(
+        &self,
+        eta: &SVector<f64, N>,
+        nu: &SVector<f64, N>,
+    ) -> Result<AttitudeTerms<N>, Singularity>;
     /// Body-frame current ν_c and its derivative ν̇_c along the motion, for the constant
     /// inertial current v_c in {n}, m/s (docs/models.md §4.2).
     fn current(
@@ -236,6 +258,71 @@ impl Attitude {
             cphi / cth,
         )
     }
+    /// J(η) = blkdiag(R, T) (§3); call only after `check`.
+    fn kinematics(&self) -> Matrix6<f64> {
+        let mut j = Matrix6::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.rotation());
+        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&self.euler_rate());
+        j
+    }
+
+    /// J⁻¹ = blkdiag(Rᵀ, T⁻¹) with T⁻¹ = [[1, 0, −sθ], [0, cφ, cθ sφ], [0, −sφ, cθ cφ]]; call
+    /// only after `check`.
+    fn kinematics_inverse(&self) -> Matrix6<f64> {
+        let Self {
+            sphi,
+            cphi,
+            sth,
+            cth,
+            ..
+        } = *self;
+        let mut j = Matrix6::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&self.rotation().transpose());
+        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&Matrix3::new(
+            1.0,
+            0.0,
+            -sth, //
+            0.0,
+            cphi,
+            cth * sphi, //
+            0.0,
+            -sphi,
+            cth * cphi,
+        ));
+        j
+    }
+
+    /// J̇ν = [Ṙ ν₁; Ṫ ν₂] with Ṙ = R S(ω) and Ṫ = ∂T/∂φ φ̇ + ∂T/∂θ θ̇, [φ̇, θ̇, ψ̇] = T ν₂; call
+    /// only after `check`.
+    fn kinematics_rate_times(&self, nu: &Vector6<f64>) -> Vector6<f64> {
+        let nu1 = Vector3::new(nu[0], nu[1], nu[2]);
+        let (p, q, r) = (nu[3], nu[4], nu[5]);
+        let omega = Vector3::new(p, q, r);
+        let lin = self.rotation() * omega.cross(&nu1);
+        let Self {
+            sphi,
+            cphi,
+            sth,
+            cth,
+            ..
+        } = *self;
+        let tth = sth / cth;
+        let sec2 = 1.0 / (cth * cth);
+        // θ̇ = q cφ − r sφ; ∂T/∂φ ν₂ = [tθ θ̇, −a, θ̇/cθ], ∂T/∂θ ν₂ = [a/cθ², 0, a sθ/cθ²] with
+        // a = q sφ + r cφ.
+        let theta_dot = q * cphi - r * sphi;
+        let a = q * sphi + r * cphi;
+        let phi_dot = p + tth * a;
+        Vector6::new(
+            lin.x,
+            lin.y,
+            lin.z,
+            phi_dot * tth * theta_dot + theta_dot * a * sec2,
+            -phi_dot * a,
+            phi_dot * theta_dot / cth + theta_dot * a * sth * sec2,
+        )
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -372,6 +459,17 @@ impl Otter {
     }
 }
 
+/// The Otter's J(ψ) from sin ψ, cos ψ: a rotation about z.
+fn otter_j(s: f64, c: f64) -> Matrix3<f64> {
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// The Otter's J̇ν from sin ψ, cos ψ.
+fn otter_j_dot_nu(s: f64, c: f64, nu: &Vector3<f64>) -> Vector3<f64> {
+    let (u, v, r) = (nu[0], nu[1], nu[2]);
+    Vector3::new(-r * (u * s + v * c), r * (u * c - v * s), 0.0)
+}
+
 impl Dynamics<3> for Otter {
     fn mass(&self) -> &Matrix3<f64> {
         &self.mass
@@ -395,13 +493,13 @@ impl Dynamics<3> for Otter {
 
     fn kinematics(&self, eta: &Vector3<f64>) -> Result<Matrix3<f64>, Singularity> {
         let (s, c) = eta[2].sin_cos();
-        Ok(Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0))
+        Ok(otter_j(s, c))
     }
 
     /// J is a rotation about z: J⁻¹ = Jᵀ.
     fn kinematics_inverse(&self, eta: &Vector3<f64>) -> Result<Matrix3<f64>, Singularity> {
         let (s, c) = eta[2].sin_cos();
-        Ok(Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0))
+        Ok(otter_j(s, c).transpose())
     }
 
     /// J̇ν = R(ψ) S(r) [u, v]: [−r(u sψ + v cψ), r(u cψ − v sψ), 0].
@@ -411,8 +509,22 @@ impl Dynamics<3> for Otter {
         nu: &Vector3<f64>,
     ) -> Result<Vector3<f64>, Singularity> {
         let (s, c) = eta[2].sin_cos();
-        let (u, v, r) = (nu[0], nu[1], nu[2]);
-        Ok(Vector3::new(-r * (u * s + v * c), r * (u * c - v * s), 0.0))
+        Ok(otter_j_dot_nu(s, c, nu))
+    }
+
+    fn attitude_terms(
+        &self,
+        eta: &Vector3<f64>,
+        nu: &Vector3<f64>,
+    ) -> Result<AttitudeTerms<3>, Singularity> {
+        let (s, c) = eta[2].sin_cos();
+        let j = otter_j(s, c);
+        Ok(AttitudeTerms {
+            j,
+            j_inv: j.transpose(),
+            restoring: Vector3::zeros(),
+            j_dot_nu: otter_j_dot_nu(s, c, nu),
+        })
     }
 
     fn current(
@@ -705,41 +817,15 @@ impl Dynamics<6> for Remus100 {
     fn kinematics(&self, eta: &Vector6<f64>) -> Result<Matrix6<f64>, Singularity> {
         let att = Attitude::of_eta6(eta);
         att.check()?;
-        let mut j = Matrix6::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&att.rotation());
-        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&att.euler_rate());
-        Ok(j)
+        Ok(att.kinematics())
     }
 
-    /// J⁻¹ = blkdiag(Rᵀ, T⁻¹) with T⁻¹ = [[1, 0, −sθ], [0, cφ, cθ sφ], [0, −sφ, cθ cφ]].
     fn kinematics_inverse(&self, eta: &Vector6<f64>) -> Result<Matrix6<f64>, Singularity> {
         let att = Attitude::of_eta6(eta);
         att.check()?;
-        let Attitude {
-            sphi,
-            cphi,
-            sth,
-            cth,
-            ..
-        } = att;
-        let mut j = Matrix6::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&att.rotation().transpose());
-        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&Matrix3::new(
-            1.0,
-            0.0,
-            -sth, //
-            0.0,
-            cphi,
-            cth * sphi, //
-            0.0,
-            -sphi,
-            cth * cphi,
-        ));
-        Ok(j)
+        Ok(att.kinematics_inverse())
     }
 
-    /// J̇ν = [Ṙ ν₁; Ṫ ν₂] with Ṙ = R S(ω) and Ṫ = ∂T/∂φ φ̇ + ∂T/∂θ θ̇, [φ̇, θ̇, ψ̇] = T ν₂.
     fn kinematics_rate_times(
         &self,
         eta: &Vector6<f64>,
@@ -747,32 +833,22 @@ impl Dynamics<6> for Remus100 {
     ) -> Result<Vector6<f64>, Singularity> {
         let att = Attitude::of_eta6(eta);
         att.check()?;
-        let nu1 = Vector3::new(nu[0], nu[1], nu[2]);
-        let (p, q, r) = (nu[3], nu[4], nu[5]);
-        let omega = Vector3::new(p, q, r);
-        let lin = att.rotation() * omega.cross(&nu1);
-        let Attitude {
-            sphi,
-            cphi,
-            sth,
-            cth,
-            ..
-        } = att;
-        let tth = sth / cth;
-        let sec2 = 1.0 / (cth * cth);
-        // θ̇ = q cφ − r sφ; ∂T/∂φ ν₂ = [tθ θ̇, −a, θ̇/cθ], ∂T/∂θ ν₂ = [a/cθ², 0, a sθ/cθ²] with
-        // a = q sφ + r cφ.
-        let theta_dot = q * cphi - r * sphi;
-        let a = q * sphi + r * cphi;
-        let phi_dot = p + tth * a;
-        Ok(Vector6::new(
-            lin.x,
-            lin.y,
-            lin.z,
-            phi_dot * tth * theta_dot + theta_dot * a * sec2,
-            -phi_dot * a,
-            phi_dot * theta_dot / cth + theta_dot * a * sth * sec2,
-        ))
+        Ok(att.kinematics_rate_times(nu))
+    }
+
+    fn attitude_terms(
+        &self,
+        eta: &Vector6<f64>,
+        nu: &Vector6<f64>,
+    ) -> Result<AttitudeTerms<6>, Singularity> {
+        let att = Attitude::of_eta6(eta);
+        att.check()?;
+        Ok(AttitudeTerms {
+            j: att.kinematics(),
+            j_inv: att.kinematics_inverse(),
+            restoring: self.restoring_from(&att),
+            j_dot_nu: att.kinematics_rate_times(nu),
+        })
     }
 
     fn current(
