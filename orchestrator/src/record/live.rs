@@ -214,7 +214,8 @@ impl Sink for LiveSink {
             p.log_with_time(pose, f.ns);
             s.log_with_time(state, f.ns);
         }
-        self.scene_chan.log_with_time(&f.scene, f.ns);
+        self.scene_chan
+            .log_with_time(&self.scene.scene_update(f.ns, f.scene_changing), f.ns);
         Ok(())
     }
 }

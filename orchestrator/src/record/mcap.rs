@@ -23,7 +23,7 @@ use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use foxglove::messages::{FrameTransforms, PoseInFrame, SceneUpdate};
+use foxglove::messages::{FrameTransforms, PoseInFrame, SceneEntity, SceneUpdate};
 use foxglove::{
     Context, McapCompression, McapWriteOptions, McapWriterHandle, PartialMetadata, RawChannel,
 };
@@ -35,7 +35,7 @@ use shoal_protocol::{Event, EventKind, VehicleRecord};
 use super::TickView;
 use super::scene::{
     SCENE_TOPIC, SceneState, ShoalEvent, ShoalVehicleState, TF_TOPIC, log_time_ns, pose_topic,
-    state_topic,
+    stamp, state_topic,
 };
 use super::threaded::{Threaded, Worker};
 
@@ -140,6 +140,85 @@ struct EncodeFailed {
     msg: String,
 }
 
+/// Append `msg`'s protobuf encoding to `buf`.
+fn encode_into<T: foxglove::Encode>(
+    msg: &T,
+    buf: &mut Vec<u8>,
+    topic: &str,
+) -> Result<(), EncodeFailed> {
+    msg.encode(buf).map_err(|e| EncodeFailed {
+        topic: topic.to_string(),
+        msg: e.to_string(),
+    })
+}
+
+/// Append `v` as a protobuf varint.
+fn push_varint(buf: &mut Vec<u8>, mut v: u64) {
+    while v >= 0x80 {
+        buf.push((v as u8) | 0x80);
+        v >>= 7;
+    }
+    buf.push(v as u8);
+}
+
+/// `/scene`'s bytes without encoding the fixed entities again at every frame. Each one's encoding
+/// without its timestamp is kept; a frame writes, per fixed entity, the `entities` key, the
+/// length, the frame's timestamp field, the kept bytes, and then the changing entities as the
+/// encoder writes them. Protobuf puts a message's fields in field-number order, the timestamp is
+/// `SceneEntity`'s field 1 and `entities` is `SceneUpdate`'s field 2 (field 1, the deletions, is
+/// empty), so these are the bytes of the whole update encoded at once (a unit test compares
+/// them). Encoding the shapes, names and colours of every vehicle at 10 Hz was most of the
+/// writer's work.
+struct SceneBytes {
+    /// Each fixed entity's encoding, timestamp left out.
+    fixed: Vec<Vec<u8>>,
+    buf: Vec<u8>,
+    stamp: Vec<u8>,
+}
+
+/// The key of `SceneUpdate.entities`: field 2, length-delimited.
+const ENTITIES_KEY: u8 = (2 << 3) | 2;
+
+impl SceneBytes {
+    fn new(fixed: &[SceneEntity]) -> Result<Self, EncodeFailed> {
+        let fixed = fixed
+            .iter()
+            .map(|e| {
+                let mut b = Vec::new();
+                encode_into(e, &mut b, SCENE_TOPIC).map(|()| b)
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            fixed,
+            buf: Vec::with_capacity(4096),
+            stamp: Vec::with_capacity(16),
+        })
+    }
+
+    /// The update at log time `ns` with the frame's changing entities.
+    fn frame(&mut self, ns: u64, changing: Vec<SceneEntity>) -> Result<&[u8], EncodeFailed> {
+        self.stamp.clear();
+        let only_stamp = SceneEntity {
+            timestamp: Some(stamp(ns)),
+            ..Default::default()
+        };
+        encode_into(&only_stamp, &mut self.stamp, SCENE_TOPIC)?;
+        self.buf.clear();
+        for e in &self.fixed {
+            self.buf.push(ENTITIES_KEY);
+            push_varint(&mut self.buf, (self.stamp.len() + e.len()) as u64);
+            self.buf.extend_from_slice(&self.stamp);
+            self.buf.extend_from_slice(e);
+        }
+        let rest = SceneUpdate {
+            deletions: Vec::new(),
+            entities: changing,
+        };
+        encode_into(&rest, &mut self.buf, SCENE_TOPIC)?;
+        Ok(&self.buf)
+    }
+}
+
 /// One channel of messages of type `T` and the messages written on it. Each message is encoded
 /// into a buffer kept across messages and logged as bytes: the SDK's typed `log` encodes into a
 /// fresh small-vector buffer that checks its capacity at every byte written, which cost the
@@ -173,14 +252,18 @@ impl<T: foxglove::Encode> Counted<T> {
 
     fn log(&mut self, msg: &T, ns: u64) -> Result<(), EncodeFailed> {
         self.buf.clear();
-        msg.encode(&mut self.buf).map_err(|e| EncodeFailed {
-            topic: self.chan.topic().to_string(),
-            msg: e.to_string(),
-        })?;
+        encode_into(msg, &mut self.buf, self.chan.topic())?;
         self.chan
             .log_with_meta(&self.buf, PartialMetadata::with_log_time(ns));
         self.n += 1;
         Ok(())
+    }
+
+    /// Log a message already encoded (its bytes are what `log` would have written).
+    fn log_encoded(&mut self, bytes: &[u8], ns: u64) {
+        self.chan
+            .log_with_meta(bytes, PartialMetadata::with_log_time(ns));
+        self.n += 1;
     }
 
     fn count(&self, counts: &mut BTreeMap<String, u64>) {
@@ -202,6 +285,7 @@ pub(crate) struct McapRecorder {
     error: Arc<Mutex<Option<String>>>,
     dt: f64,
     scene: SceneState,
+    scene_bytes: SceneBytes,
     leader: Counted<PoseInFrame>,
     poses: Vec<Counted<PoseInFrame>>,
     states: Vec<Counted<ShoalVehicleState>>,
@@ -356,12 +440,20 @@ impl McapRecorder {
             states.push(Counted::new(&ctx, state_topic(n.id), meta).map_err(sdk)?);
         }
         let none = BTreeMap::new;
+        let scene = SceneState::new(roster);
         Ok(Self {
             path: path.to_path_buf(),
             writer: Some(writer),
             error: error.clone(),
             dt,
-            scene: SceneState::new(roster),
+            scene_bytes: SceneBytes::new(scene.fixed_entities()).map_err(|e| {
+                McapError::Encode {
+                    path: path.to_path_buf(),
+                    topic: e.topic,
+                    msg: e.msg,
+                }
+            })?,
+            scene,
             leader: Counted::new(&ctx, pose_topic(0), leader_meta).map_err(sdk)?,
             poses,
             states,
@@ -431,7 +523,11 @@ impl McapRecorder {
             p.log(pose, f.ns).map_err(enc)?;
             s.log(state, f.ns).map_err(enc)?;
         }
-        self.scene_chan.log(&f.scene, f.ns).map_err(enc)?;
+        let bytes = self
+            .scene_bytes
+            .frame(f.ns, f.scene_changing)
+            .map_err(enc)?;
+        self.scene_chan.log_encoded(bytes, f.ns);
         self.check()
     }
 
@@ -553,6 +649,44 @@ mod tests {
             tau: [100.0, f64::NAN, 3.0, 0.0, 0.0, 0.0],
             tau_act: [75.0, 0.0, 3.0, 0.0, 0.0, 0.0],
             telemetry,
+        }
+    }
+
+    /// The kept bytes of the fixed entities plus the frame's stamp are the encoder's bytes of
+    /// the whole update, at log times whose timestamps encode to different lengths, with and
+    /// without changing entities (links up, a trigger marker).
+    #[test]
+    fn scene_bytes_are_the_whole_updates_encoding() {
+        let mut scene = SceneState::new(&roster());
+        let mut bytes = match SceneBytes::new(scene.fixed_entities()) {
+            Ok(b) => b,
+            Err(e) => panic!("{}: {}", e.topic, e.msg),
+        };
+        let records = [record(1, 3, 0), record(2, 6, 0), record(3, 6, 0)];
+        let leader = [1.0, -2.0, 0.0, 0.0, 0.0, 0.2];
+        for (i, ns) in [0u64, 10_000_000, 1_500_000_000, 799_990_000_000]
+            .into_iter()
+            .enumerate()
+        {
+            if i == 2 {
+                scene.event(&Event::new(0, EventKind::Delivery).link(1, 2));
+                scene.event(&Event::new(0, EventKind::Trigger).node(1));
+            }
+            let f = scene.frame(ns as f64 * 1e-9, &leader, &records);
+            let whole = scene.scene_update(f.ns, f.scene_changing.clone());
+            let mut want = Vec::new();
+            if let Err(e) = encode_into(&whole, &mut want, SCENE_TOPIC) {
+                panic!("{}", e.msg);
+            }
+            let got = match bytes.frame(f.ns, f.scene_changing) {
+                Ok(b) => b.to_vec(),
+                Err(e) => panic!("{}", e.msg),
+            };
+            assert_eq!(got, want, "log time {ns} ns");
+            assert_eq!(
+                whole.entities.len(),
+                scene.fixed_entities().len() + 2 + usize::from(i == 2)
+            );
         }
     }
 

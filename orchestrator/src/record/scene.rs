@@ -139,7 +139,7 @@ pub(crate) fn log_time_ns(t: f64) -> u64 {
     }
 }
 
-fn stamp(ns: u64) -> Timestamp {
+pub(crate) fn stamp(ns: u64) -> Timestamp {
     Timestamp::new(
         u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX),
         (ns % 1_000_000_000) as u32,
@@ -220,15 +220,18 @@ pub(crate) struct FrameMessages {
     pub(crate) vehicles: Vec<(PoseInFrame, ShoalVehicleState)>,
     /// `/tf`.
     pub(crate) transforms: FrameTransforms,
-    /// `/scene`.
-    pub(crate) scene: SceneUpdate,
+    /// `/scene`'s entities that change between frames (the slots, the links, the trigger
+    /// markers); the whole update is [`SceneState::scene_update`].
+    pub(crate) scene_changing: Vec<SceneEntity>,
 }
 
 /// The scene's memory between frames: which links are up (a link is up from a delivery over it
 /// until a copy is lost to `link_down` on it) and who triggered since the last frame.
 pub(crate) struct SceneState {
-    leader_name: String,
     vehicles: Vec<SceneVehicle>,
+    /// The leader's and every vehicle's shape and name, in their own frames: the same at every
+    /// frame but for the timestamp, which is left out here.
+    fixed: Vec<SceneEntity>,
     links: BTreeSet<(u32, u32)>,
     triggered: BTreeSet<u32>,
 }
@@ -244,9 +247,10 @@ impl SceneState {
             .iter()
             .find(|n| n.role == Role::Leader)
             .map_or_else(|| "leader".to_string(), |n| n.name.clone());
+        let vehicles: Vec<SceneVehicle> = roster.vehicles().map(scene_vehicle).collect();
         Self {
-            leader_name,
-            vehicles: roster.vehicles().map(scene_vehicle).collect(),
+            fixed: fixed_entities(&leader_name, &vehicles),
+            vehicles,
             links: BTreeSet::new(),
             triggered: BTreeSet::new(),
         }
@@ -324,18 +328,42 @@ impl SceneState {
                 vehicle_state(t, v, &eta, &nu, leader_eta, rec),
             ));
         }
-        let scene = self.scene(ns, leader_eta, &positions);
+        let scene_changing = self.changing_entities(ns, leader_eta, &positions);
         self.triggered.clear();
         FrameMessages {
             ns,
             leader_pose: pose_in_frame(ns, leader_eta),
             vehicles,
             transforms: FrameTransforms { transforms },
-            scene,
+            scene_changing,
         }
     }
 
-    fn scene(&self, ns: u64, leader_eta: &[f64; 6], positions: &[(u32, [f64; 3])]) -> SceneUpdate {
+    /// The entities of every frame, without their timestamp (see [`SceneState::scene_update`]).
+    pub(crate) fn fixed_entities(&self) -> &[SceneEntity] {
+        &self.fixed
+    }
+
+    /// `/scene` at log time `ns`: the fixed entities stamped `ns`, then the frame's changing ones.
+    pub(crate) fn scene_update(&self, ns: u64, changing: Vec<SceneEntity>) -> SceneUpdate {
+        let mut entities = Vec::with_capacity(self.fixed.len() + changing.len());
+        entities.extend(self.fixed.iter().map(|e| SceneEntity {
+            timestamp: Some(stamp(ns)),
+            ..e.clone()
+        }));
+        entities.extend(changing);
+        SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        }
+    }
+
+    fn changing_entities(
+        &self,
+        ns: u64,
+        leader_eta: &[f64; 6],
+        positions: &[(u32, [f64; 3])],
+    ) -> Vec<SceneEntity> {
         let entity = |frame: &str, id: String| SceneEntity {
             timestamp: Some(stamp(ns)),
             frame_id: frame.into(),
@@ -343,49 +371,7 @@ impl SceneState {
             frame_locked: true,
             ..Default::default()
         };
-        let mut entities = Vec::with_capacity(2 * self.vehicles.len() + 4);
-        // The leader's reference: an arrow along its heading.
-        let mut leader = entity("vehicle_0", "vehicle/0".into());
-        leader.arrows.push(ArrowPrimitive {
-            pose: Some(pose_of([0.0; 3], IDENTITY)),
-            shaft_length: 2.0,
-            shaft_diameter: 0.25,
-            head_length: 0.8,
-            head_diameter: 0.6,
-            color: color(0.2, 0.8, 0.3, 1.0),
-        });
-        leader.texts.push(label(&self.leader_name));
-        entities.push(leader);
-        for v in &self.vehicles {
-            let mut e = entity(&v.frame, format!("vehicle/{}", v.id));
-            match v.kind {
-                // Otter-sized hull: 2 m × 1.08 m, 0.4 m tall, sitting on the surface.
-                VehicleKind::Usv => e.cubes.push(CubePrimitive {
-                    pose: Some(pose_of([0.0, 0.0, -0.1], IDENTITY)),
-                    size: Some(vec3(2.0, 1.08, 0.4)),
-                    color: color(0.95, 0.55, 0.1, 1.0),
-                }),
-                // REMUS-100-sized torpedo, 1.6 m long, 0.19 m across, along the body x axis (the
-                // cylinder's axis is its z: a quarter turn about y).
-                VehicleKind::Auv => e.cylinders.push(CylinderPrimitive {
-                    pose: Some(pose_of(
-                        [0.0; 3],
-                        [
-                            0.0,
-                            std::f64::consts::FRAC_1_SQRT_2,
-                            0.0,
-                            std::f64::consts::FRAC_1_SQRT_2,
-                        ],
-                    )),
-                    size: Some(vec3(0.3, 0.3, 1.6)),
-                    bottom_scale: 1.0,
-                    top_scale: 0.6,
-                    color: color(0.2, 0.5, 0.95, 1.0),
-                }),
-            }
-            e.texts.push(label(&v.name));
-            entities.push(e);
-        }
+        let mut entities = Vec::with_capacity(self.triggered.len() + 2);
         // The formation slots p₀ + h_i, in NED.
         let mut slots = entity("ned", "slots".into());
         for v in &self.vehicles {
@@ -452,11 +438,63 @@ impl SceneState {
             });
             entities.push(e);
         }
-        SceneUpdate {
-            deletions: Vec::new(),
-            entities,
-        }
+        entities
     }
+}
+
+/// The leader's arrow and every vehicle's shape and name, each in its own frame, timestamp left
+/// out ([`SceneState::fixed_entities`]).
+fn fixed_entities(leader_name: &str, vehicles: &[SceneVehicle]) -> Vec<SceneEntity> {
+    let entity = |frame: &str, id: String| SceneEntity {
+        frame_id: frame.into(),
+        id,
+        frame_locked: true,
+        ..Default::default()
+    };
+    let mut entities = Vec::with_capacity(vehicles.len() + 1);
+    // The leader's reference: an arrow along its heading.
+    let mut leader = entity("vehicle_0", "vehicle/0".into());
+    leader.arrows.push(ArrowPrimitive {
+        pose: Some(pose_of([0.0; 3], IDENTITY)),
+        shaft_length: 2.0,
+        shaft_diameter: 0.25,
+        head_length: 0.8,
+        head_diameter: 0.6,
+        color: color(0.2, 0.8, 0.3, 1.0),
+    });
+    leader.texts.push(label(leader_name));
+    entities.push(leader);
+    for v in vehicles {
+        let mut e = entity(&v.frame, format!("vehicle/{}", v.id));
+        match v.kind {
+            // Otter-sized hull: 2 m × 1.08 m, 0.4 m tall, sitting on the surface.
+            VehicleKind::Usv => e.cubes.push(CubePrimitive {
+                pose: Some(pose_of([0.0, 0.0, -0.1], IDENTITY)),
+                size: Some(vec3(2.0, 1.08, 0.4)),
+                color: color(0.95, 0.55, 0.1, 1.0),
+            }),
+            // REMUS-100-sized torpedo, 1.6 m long, 0.19 m across, along the body x axis (the
+            // cylinder's axis is its z: a quarter turn about y).
+            VehicleKind::Auv => e.cylinders.push(CylinderPrimitive {
+                pose: Some(pose_of(
+                    [0.0; 3],
+                    [
+                        0.0,
+                        std::f64::consts::FRAC_1_SQRT_2,
+                        0.0,
+                        std::f64::consts::FRAC_1_SQRT_2,
+                    ],
+                )),
+                size: Some(vec3(0.3, 0.3, 1.6)),
+                bottom_scale: 1.0,
+                top_scale: 0.6,
+                color: color(0.2, 0.5, 0.95, 1.0),
+            }),
+        }
+        e.texts.push(label(&v.name));
+        entities.push(e);
+    }
+    entities
 }
 
 fn scene_vehicle(n: &Member) -> SceneVehicle {
