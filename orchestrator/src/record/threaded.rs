@@ -2,12 +2,70 @@
 //! thread of its own and is fed batches of items over a bounded channel, so that formatting,
 //! hashing and compressing never sit in the engine's tick loop. A failed worker stops its thread;
 //! the next call on the wrapper joins it and returns its error.
+//!
+//! The worker's thread runs in the background while it keeps up: as `SCHED_IDLE` while its queue
+//! is empty, so that it takes only CPU time nothing else wants and never preempts the engine's
+//! thread or a lockstep process; the feeding side moves it back to `SCHED_OTHER` once half its
+//! queue is full, so that a busy machine slows the recording down no more than today instead of
+//! starving it (docs/decisions.md, "Outputs").
 
 use std::io;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI32, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Sender, bounded};
+
+/// Set `tid`'s scheduling policy (0: the calling thread); false if the kernel refused.
+fn set_policy(tid: libc::pid_t, policy: libc::c_int) -> bool {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: sched_setscheduler reads the parameter we own; a stale tid is refused (ESRCH).
+    unsafe { libc::sched_setscheduler(tid, policy, &param) == 0 }
+}
+
+/// The worker thread's policy as the feeding side steers it.
+struct Background {
+    /// The worker's thread id, once it has shown it can go back to `SCHED_OTHER` (0 until then,
+    /// and for good if it cannot).
+    tid: Arc<AtomicI32>,
+    idle: bool,
+    /// Queue length at which the worker is moved back to `SCHED_OTHER`.
+    high: usize,
+}
+
+impl Background {
+    /// On the worker's thread at its start: go idle if the way back is allowed (an unprivileged
+    /// thread may return to `SCHED_OTHER` within its RLIMIT_NICE; tried once, so that a worker
+    /// is never left idle without it).
+    fn enter(tid: &AtomicI32) {
+        if set_policy(0, libc::SCHED_IDLE)
+            && set_policy(0, libc::SCHED_OTHER)
+            && set_policy(0, libc::SCHED_IDLE)
+        {
+            // SAFETY: gettid has no preconditions.
+            tid.store(unsafe { libc::gettid() }, Ordering::Release);
+        } else {
+            let _ = set_policy(0, libc::SCHED_OTHER);
+        }
+    }
+
+    /// Before a hand-over, with `queued` batches waiting: back to `SCHED_OTHER` from half the
+    /// queue on, idle again once the worker has caught up.
+    fn steer(&mut self, queued: usize) {
+        let tid = self.tid.load(Ordering::Acquire);
+        if tid == 0 {
+            return;
+        }
+        if self.idle && queued >= self.high {
+            if set_policy(tid, libc::SCHED_OTHER) {
+                self.idle = false;
+            }
+        } else if !self.idle && queued == 0 && set_policy(tid, libc::SCHED_IDLE) {
+            self.idle = true;
+        }
+    }
+}
 
 /// What runs on the thread.
 pub(crate) trait Worker: Send + 'static {
@@ -39,6 +97,7 @@ pub(crate) struct Threaded<W: Worker> {
     max_delay: Option<Duration>,
     /// When the batch's first item came.
     batch_started: Option<Instant>,
+    background: Background,
 }
 
 impl<W: Worker> Threaded<W> {
@@ -63,8 +122,11 @@ impl<W: Worker> Threaded<W> {
         max_delay: Option<Duration>,
     ) -> io::Result<Self> {
         let (tx, rx) = bounded::<Message<W::Item>>(queue);
+        let tid = Arc::new(AtomicI32::new(0));
+        let worker_tid = tid.clone();
         let handle = std::thread::Builder::new().name(name.into()).spawn(
             move || -> io::Result<W::Output> {
+                Background::enter(&worker_tid);
                 for msg in rx {
                     match msg {
                         Message::Items(items) => {
@@ -88,11 +150,22 @@ impl<W: Worker> Threaded<W> {
             name,
             max_delay,
             batch_started: None,
+            background: Background {
+                tid,
+                idle: true,
+                high: queue.div_ceil(2),
+            },
         })
     }
 
     fn send(&mut self, msg: Message<W::Item>) -> io::Result<()> {
-        if self.tx.as_ref().is_some_and(|tx| tx.send(msg).is_ok()) {
+        let Some(tx) = self.tx.as_ref() else {
+            return Err(self.join_error());
+        };
+        // Steered before the send, which blocks on a full queue: by then the worker must run at
+        // its fair share.
+        self.background.steer(tx.len());
+        if tx.send(msg).is_ok() {
             Ok(())
         } else {
             Err(self.join_error())
@@ -196,6 +269,58 @@ mod tests {
             .or_else(|| bad.flush().err())
             .expect("the worker's failure surfaces");
         assert!(err.to_string().contains("negative: -4"), "{err}");
+    }
+
+    /// The worker idles in the background while it keeps up, is moved back to `SCHED_OTHER`
+    /// once half its queue waits, and idles again once it has caught up.
+    #[test]
+    fn a_worker_idles_while_it_keeps_up_and_runs_normally_when_behind() {
+        use std::sync::atomic::AtomicBool;
+
+        /// Holds every item until released.
+        struct Gate(Arc<AtomicBool>);
+        impl Worker for Gate {
+            type Item = ();
+            type Output = ();
+            fn item(&mut self, (): ()) -> io::Result<()> {
+                while !self.0.load(Ordering::Acquire) {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Ok(())
+            }
+            fn flush(&mut self) -> io::Result<()> {
+                Ok(())
+            }
+            fn finish(self) -> io::Result<()> {
+                Ok(())
+            }
+        }
+        let open = Arc::new(AtomicBool::new(false));
+        let mut t = Threaded::spawn(Gate(open.clone()), "gate", 1, 4).expect("spawn");
+        let policy = |t: &Threaded<Gate>| {
+            // SAFETY: sched_getscheduler only reads the thread's policy.
+            unsafe { libc::sched_getscheduler(t.background.tid.load(Ordering::Acquire)) }
+        };
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while t.background.tid.load(Ordering::Acquire) == 0 && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert_ne!(
+            t.background.tid.load(Ordering::Acquire),
+            0,
+            "this machine lets a thread go back from SCHED_IDLE"
+        );
+        assert_eq!(policy(&t), libc::SCHED_IDLE);
+        // The first item holds the worker; the next ones wait in the queue.
+        for _ in 0..4 {
+            t.push(()).expect("push");
+        }
+        assert_eq!(policy(&t), libc::SCHED_OTHER, "behind by half its queue");
+        open.store(true, Ordering::Release);
+        t.flush().expect("flush");
+        t.push(()).expect("push");
+        assert_eq!(policy(&t), libc::SCHED_IDLE, "caught up");
+        t.finish().expect("finish");
     }
 
     /// With a delay, a batch far from full still reaches the worker: a push after the delay
