@@ -179,6 +179,21 @@ pub fn describe(out: &Output) -> String {
     )
 }
 
+/// `shoal run --no-report --quiet --out DIR --external VEHICLE ARGS…` (the paper scenario) in the
+/// background.
+pub fn external_run(dir: &std::path::Path, vehicle: &str, args: &[&str]) -> Background {
+    let common = [
+        "run",
+        "--no-report",
+        "--quiet",
+        "--out",
+        dir.to_str().expect("utf-8"),
+        "--external",
+        vehicle,
+    ];
+    Background::start(&[&common[..], args].concat())
+}
+
 /// A `shoal run` (or `shoal sweep`) started in the background, with its id (the first line it
 /// prints).
 pub struct Background {

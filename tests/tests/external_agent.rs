@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use shoal_tests::{Background, eventually, metrics, send_signal, shoal, shoal_bin, wait_or_kill};
+use shoal_tests::{eventually, external_run, metrics, send_signal, shoal, shoal_bin, wait_or_kill};
 
 fn digests(dir: &Path) -> (String, String) {
     let m = metrics(dir);
@@ -53,21 +53,6 @@ fn wait_for_tick(run_id: &str, tick: u64) {
         eventually(Duration::from_secs(60), past),
         "{run_id} never passed tick {tick}"
     );
-}
-
-/// `shoal run --no-report --quiet --out DIR --external VEHICLE ARGS…` (the paper scenario) in the
-/// background.
-fn external_run(dir: &Path, vehicle: &str, args: &[&str]) -> Background {
-    let common = [
-        "run",
-        "--no-report",
-        "--quiet",
-        "--out",
-        dir.to_str().expect("utf-8"),
-        "--external",
-        vehicle,
-    ];
-    Background::start(&[&common[..], args].concat())
 }
 
 #[test]

@@ -13,8 +13,8 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use shoal_tests::{
-    Background, Reaped, eventually, every_tick_scenario, metrics, python, repo_path, send_signal,
-    shoal, shoal_bin, tap_lines_match_trajectory, wait_or_kill,
+    Background, Reaped, eventually, every_tick_scenario, external_run, metrics, python, repo_path,
+    send_signal, shoal, shoal_bin, tap_lines_match_trajectory, wait_or_kill,
 };
 
 fn digests(dir: &Path) -> (String, String) {
@@ -70,17 +70,8 @@ fn secret_of<'a>(secrets: &'a [(String, String)], vehicle: &str) -> &'a str {
 
 /// The paper scenario in the background with USV 2 external, opened on `endpoint`.
 fn listening_run(dir: &Path, endpoint: &str, args: &[&str]) -> Background {
-    let common = [
-        "run",
-        "--no-report",
-        "--quiet",
-        "--out",
-        dir.to_str().expect("utf-8"),
-        "--external",
-        "USV 2",
-    ];
     let listen = format!("--listen={endpoint}");
-    Background::start(&[&common[..], &[listen.as_str()], args].concat())
+    external_run(dir, "USV 2", &[&[listen.as_str()][..], args].concat())
 }
 
 /// `shoal agent --join RUN --vehicle NAME --connect ENDPOINT --secret SECRET`, through `prefix`
