@@ -39,7 +39,7 @@ from typing import Any, Iterator, List, Optional, Union
 
 from . import protocol as p
 from .run import ShoalError
-from .tap import SERVICES, TickMessage, _line
+from .tap import SERVICES, TickMessage, print_messages
 
 #: How long a connection to the endpoint is retried (a run just started opens its bridge a
 #: moment after it prints its id), s.
@@ -321,26 +321,17 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         if args.ticks < 0:
             raise ShoalError("--ticks must be at least 0")
+        def kinds_of(msg):
+            # The bridge carries no roster: a state's DOF tells the kind.
+            states = [m.state if args.records else m for m in msg.items]
+            return {s.id: "usv" if s.dof == 3 else "auv" for s in states}
+
         with ZenohTap(args.run_id, args.connect, args.secret,
                       "records" if args.records else "states") as tap:
-            try:
-                for msg in tap:
-                    # The bridge carries no roster: a state's DOF tells the kind.
-                    kinds = {(m.state if args.records else m).id:
-                             "usv" if (m.state if args.records else m).dof == 3 else "auv"
-                             for m in msg.items}
-                    print(_line(msg, kinds, args.records, args.precise), flush=True)
-                    if args.ticks and tap.seen >= args.ticks:
-                        break
-            except KeyboardInterrupt:
-                return 130
-            if tap.first is not None:
-                print(f"tap: {tap.seen} messages, ticks {tap.first}..{tap.last}, "
-                      f"{tap.missed} missed", file=sys.stderr)
+            return print_messages(tap, kinds_of, args.records, args.precise, args.ticks)
     except ShoalError as e:
         print(f"error: {e}", file=sys.stderr)
         return e.code
-    return 0
 
 
 if __name__ == "__main__":

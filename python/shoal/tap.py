@@ -183,6 +183,25 @@ def _line(msg: TickMessage, kinds: dict, records: bool, precise: bool) -> str:
     return f"tick {msg.tick} t {msg.t:.2f} s | " + " | ".join(parts)
 
 
+def print_messages(tap, kinds_of, records: bool, precise: bool, ticks: int = 0, every: int = 1,
+                   summary: bool = True) -> int:
+    """Print every `every`-th message of `tap` (a `Tap` or a `ZenohTap`) as one line, stopping
+    after `ticks` messages (0: never); `kinds_of(msg)` gives the message's `{id: kind}`. With
+    `summary`, a last line on stderr says what was read. Returns the exit code (130 on Ctrl-C)."""
+    try:
+        for msg in tap:
+            if (tap.seen - 1) % every == 0:
+                print(_line(msg, kinds_of(msg), records, precise), flush=True)
+            if ticks and tap.seen >= ticks:
+                break
+    except KeyboardInterrupt:
+        return 130
+    if summary and tap.first is not None:
+        print(f"tap: {tap.seen} messages, ticks {tap.first}..{tap.last}, "
+              f"{tap.missed} missed", file=sys.stderr)
+    return 0
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     """`python3 -m shoal.tap`: print every vehicle's state, tick by tick."""
     ap = argparse.ArgumentParser(
@@ -202,21 +221,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         run = attach(args.run_id, args.shoal)
         kinds = {v.id: v.kind for v in run.vehicles}
         with Tap(run, "records" if args.records else "states") as tap:
-            try:
-                for msg in tap:
-                    if (tap.seen - 1) % args.every == 0:
-                        print(_line(msg, kinds, args.records, args.precise), flush=True)
-                    if args.ticks and tap.seen >= args.ticks:
-                        break
-            except KeyboardInterrupt:
-                return 130
-            if args.records and tap.first is not None:
-                print(f"tap: {tap.seen} messages, ticks {tap.first}..{tap.last}, "
-                      f"{tap.missed} missed", file=sys.stderr)
+            return print_messages(tap, lambda _msg: kinds, args.records, args.precise,
+                                  args.ticks, args.every, summary=args.records)
     except ShoalError as e:
         print(f"error: {e}", file=sys.stderr)
         return e.code
-    return 0
 
 
 if __name__ == "__main__":
