@@ -6,8 +6,9 @@
 //! The worker's thread runs in the background while it keeps up: as `SCHED_IDLE` while its queue
 //! is empty, so that it takes only CPU time nothing else wants and never preempts the engine's
 //! thread or a lockstep process; the feeding side moves it back to `SCHED_OTHER` once half its
-//! queue is full, so that a busy machine slows the recording down no more than today instead of
-//! starving it (docs/decisions.md, "Outputs").
+//! queue is full and whenever it waits for the worker (a flush, the end), so that a busy machine
+//! slows the recording down no more than before instead of starving it (docs/decisions.md,
+//! "Outputs").
 
 use std::io;
 use std::sync::Arc;
@@ -48,6 +49,12 @@ impl Background {
         } else {
             let _ = set_policy(0, libc::SCHED_OTHER);
         }
+    }
+
+    /// Back to `SCHED_OTHER` before the feeder waits for the worker (a flush, the end): an idle
+    /// worker would drain its queue only when nothing else wants the CPU.
+    fn promote(&mut self) {
+        self.steer(usize::MAX);
     }
 
     /// Before a hand-over, with `queued` batches waiting: back to `SCHED_OTHER` from half the
@@ -211,12 +218,14 @@ impl<W: Worker> Threaded<W> {
         self.send_batch()?;
         let (done_tx, done_rx) = bounded(1);
         self.send(Message::Flush(done_tx))?;
+        self.background.promote();
         done_rx.recv().map_err(|_| self.join_error())?
     }
 
     /// Hand over everything queued, let the worker finish and return what it made.
     pub(crate) fn finish(mut self) -> io::Result<W::Output> {
         self.send_batch()?;
+        self.background.promote();
         self.tx = None;
         match self.handle.take().map(JoinHandle::join) {
             Some(Ok(r)) => r,
@@ -272,7 +281,8 @@ mod tests {
     }
 
     /// The worker idles in the background while it keeps up, is moved back to `SCHED_OTHER`
-    /// once half its queue waits, and idles again once it has caught up.
+    /// once half its queue waits or the feeder waits for it, and idles again once it has caught
+    /// up.
     #[test]
     fn a_worker_idles_while_it_keeps_up_and_runs_normally_when_behind() {
         use std::sync::atomic::AtomicBool;
@@ -318,6 +328,11 @@ mod tests {
         assert_eq!(policy(&t), libc::SCHED_OTHER, "behind by half its queue");
         open.store(true, Ordering::Release);
         t.flush().expect("flush");
+        assert_eq!(
+            policy(&t),
+            libc::SCHED_OTHER,
+            "waited for at its fair share"
+        );
         t.push(()).expect("push");
         assert_eq!(policy(&t), libc::SCHED_IDLE, "caught up");
         t.finish().expect("finish");
