@@ -258,6 +258,7 @@ impl Attitude {
             cphi / cth,
         )
     }
+
     /// J(η) = blkdiag(R, T) (§3); call only after `check`.
     fn kinematics(&self) -> Matrix6<f64> {
         let mut j = Matrix6::zeros();
