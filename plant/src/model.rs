@@ -259,17 +259,17 @@ impl Attitude {
         )
     }
 
-    /// J(η) = blkdiag(R, T) (§3); call only after `check`.
-    fn kinematics(&self) -> Matrix6<f64> {
+    /// J(η) = blkdiag(R, T) (§3) with `rot` = R; call only after `check`.
+    fn kinematics(&self, rot: &Matrix3<f64>) -> Matrix6<f64> {
         let mut j = Matrix6::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.rotation());
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(rot);
         j.fixed_view_mut::<3, 3>(3, 3).copy_from(&self.euler_rate());
         j
     }
 
-    /// J⁻¹ = blkdiag(Rᵀ, T⁻¹) with T⁻¹ = [[1, 0, −sθ], [0, cφ, cθ sφ], [0, −sφ, cθ cφ]]; call
-    /// only after `check`.
-    fn kinematics_inverse(&self) -> Matrix6<f64> {
+    /// J⁻¹ = blkdiag(Rᵀ, T⁻¹) with T⁻¹ = [[1, 0, −sθ], [0, cφ, cθ sφ], [0, −sφ, cθ cφ]] and
+    /// `rot` = R; call only after `check`.
+    fn kinematics_inverse(&self, rot: &Matrix3<f64>) -> Matrix6<f64> {
         let Self {
             sphi,
             cphi,
@@ -278,8 +278,7 @@ impl Attitude {
             ..
         } = *self;
         let mut j = Matrix6::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&self.rotation().transpose());
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rot.transpose());
         j.fixed_view_mut::<3, 3>(3, 3).copy_from(&Matrix3::new(
             1.0,
             0.0,
@@ -294,13 +293,13 @@ impl Attitude {
         j
     }
 
-    /// J̇ν = [Ṙ ν₁; Ṫ ν₂] with Ṙ = R S(ω) and Ṫ = ∂T/∂φ φ̇ + ∂T/∂θ θ̇, [φ̇, θ̇, ψ̇] = T ν₂; call
-    /// only after `check`.
-    fn kinematics_rate_times(&self, nu: &Vector6<f64>) -> Vector6<f64> {
+    /// J̇ν = [Ṙ ν₁; Ṫ ν₂] with Ṙ = R S(ω) and Ṫ = ∂T/∂φ φ̇ + ∂T/∂θ θ̇, [φ̇, θ̇, ψ̇] = T ν₂ and
+    /// `rot` = R; call only after `check`.
+    fn kinematics_rate_times(&self, rot: &Matrix3<f64>, nu: &Vector6<f64>) -> Vector6<f64> {
         let nu1 = Vector3::new(nu[0], nu[1], nu[2]);
         let (p, q, r) = (nu[3], nu[4], nu[5]);
         let omega = Vector3::new(p, q, r);
-        let lin = self.rotation() * omega.cross(&nu1);
+        let lin = rot * omega.cross(&nu1);
         let Self {
             sphi,
             cphi,
@@ -818,13 +817,13 @@ impl Dynamics<6> for Remus100 {
     fn kinematics(&self, eta: &Vector6<f64>) -> Result<Matrix6<f64>, Singularity> {
         let att = Attitude::of_eta6(eta);
         att.check()?;
-        Ok(att.kinematics())
+        Ok(att.kinematics(&att.rotation()))
     }
 
     fn kinematics_inverse(&self, eta: &Vector6<f64>) -> Result<Matrix6<f64>, Singularity> {
         let att = Attitude::of_eta6(eta);
         att.check()?;
-        Ok(att.kinematics_inverse())
+        Ok(att.kinematics_inverse(&att.rotation()))
     }
 
     fn kinematics_rate_times(
@@ -834,7 +833,7 @@ impl Dynamics<6> for Remus100 {
     ) -> Result<Vector6<f64>, Singularity> {
         let att = Attitude::of_eta6(eta);
         att.check()?;
-        Ok(att.kinematics_rate_times(nu))
+        Ok(att.kinematics_rate_times(&att.rotation(), nu))
     }
 
     fn attitude_terms(
@@ -844,11 +843,12 @@ impl Dynamics<6> for Remus100 {
     ) -> Result<AttitudeTerms<6>, Singularity> {
         let att = Attitude::of_eta6(eta);
         att.check()?;
+        let rot = att.rotation();
         Ok(AttitudeTerms {
-            j: att.kinematics(),
-            j_inv: att.kinematics_inverse(),
+            j: att.kinematics(&rot),
+            j_inv: att.kinematics_inverse(&rot),
             restoring: self.restoring_from(&att),
-            j_dot_nu: att.kinematics_rate_times(nu),
+            j_dot_nu: att.kinematics_rate_times(&rot, nu),
         })
     }
 
