@@ -140,6 +140,17 @@ struct EncodeFailed {
     msg: String,
 }
 
+impl EncodeFailed {
+    /// The error of the recording at `path`.
+    fn at(self, path: &Path) -> McapError {
+        McapError::Encode {
+            path: path.to_path_buf(),
+            topic: self.topic,
+            msg: self.msg,
+        }
+    }
+}
+
 /// Append `msg`'s protobuf encoding to `buf`.
 fn encode_into<T: foxglove::Encode>(
     msg: &T,
@@ -446,13 +457,7 @@ impl McapRecorder {
             writer: Some(writer),
             error: error.clone(),
             dt,
-            scene_bytes: SceneBytes::new(scene.fixed_entities()).map_err(|e| {
-                McapError::Encode {
-                    path: path.to_path_buf(),
-                    topic: e.topic,
-                    msg: e.msg,
-                }
-            })?,
+            scene_bytes: SceneBytes::new(scene.fixed_entities()).map_err(|e| e.at(path))?,
             scene,
             leader: Counted::new(&ctx, pose_topic(0), leader_meta).map_err(sdk)?,
             poses,
@@ -508,11 +513,7 @@ impl McapRecorder {
             });
         }
         let f = self.scene.frame(tick_time(k, self.dt), leader_eta, records);
-        let enc = |e: EncodeFailed| McapError::Encode {
-            path: self.path.clone(),
-            topic: e.topic,
-            msg: e.msg,
-        };
+        let enc = |e: EncodeFailed| e.at(&self.path);
         self.leader.log(&f.leader_pose, f.ns).map_err(enc)?;
         self.tf.log(&f.transforms, f.ns).map_err(enc)?;
         for ((pose, state), (p, s)) in f
@@ -548,11 +549,7 @@ impl McapRecorder {
                 None => &mut self.other,
             };
             chan.log(&ShoalEvent::of(e, tick_time(e.tick, self.dt)), ns)
-                .map_err(|e| McapError::Encode {
-                    path: self.path.clone(),
-                    topic: e.topic,
-                    msg: e.msg,
-                })?;
+                .map_err(|e| e.at(&self.path))?;
         }
         self.check()
     }
