@@ -442,6 +442,57 @@ fn mixed_fault_script_gives_the_same_run_in_both_engines() {
 /// See the survivors' check above.
 const SURVIVOR_RMSE_M: f64 = 0.05;
 
+/// Agents restarted a tick or a few ticks after their crash: the restarted process starts (and
+/// subscribes) long after the plant could have reached its join tick, which deadlocked the
+/// process engine at that tick before the grant waited for it.
+const QUICK_RESTARTS: &str = "\
+[[fault]]\nat_s = 14.0\ntarget = \"USV 1\"\nkind = \"agent_crash\"\n\n\
+[[fault]]\nat_s = 14.01\ntarget = \"USV 1\"\nkind = \"agent_restart\"\n\n\
+[[fault]]\nat_s = 20.0\nuntil_s = 20.05\ntarget = \"AUV 4\"\nkind = \"agent_crash\"\n\n\
+[[fault]]\nat_s = 21.0\nuntil_s = 21.01\ntarget = \"USV 1\"\nkind = \"agent_crash\"\n";
+
+#[test]
+fn an_agent_restarted_right_after_its_crash_rejoins_in_the_process_engine() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let f = tmp.path().join("quick.toml");
+    std::fs::write(&f, QUICK_RESTARTS).expect("write");
+    let run = |engine: &str| {
+        let dir = tmp.path().join(engine);
+        let out = shoal(
+            &[
+                "run",
+                "--engine",
+                engine,
+                "--quiet",
+                "--no-report",
+                "--duration",
+                "30",
+                "--faults",
+                f.to_str().expect("p"),
+                "--out",
+                dir.to_str().expect("p"),
+            ],
+            Duration::from_secs(120),
+        );
+        assert!(out.status.success(), "{engine}: {}", describe(&out));
+        metrics(&dir)
+    };
+    let (inline, procs) = (run("inline"), run("processes"));
+    assert_eq!(procs["engine"], "processes");
+    for digest in ["trace_digest", "channel_digest"] {
+        assert!(inline[digest].is_string(), "{digest} in {inline}");
+        assert_eq!(
+            inline[digest], procs[digest],
+            "{digest}: inline against processes"
+        );
+    }
+    // The plant, the channel, six agents and the three restarted ones each said they were done.
+    assert_eq!(
+        procs["wakeups"]["processes_reporting"], 11,
+        "every process of the run, restarted ones included, reported: {procs}"
+    );
+}
+
 #[test]
 fn live_injection_into_a_paced_run_is_recorded_and_replays() {
     let tmp = tempfile::tempdir().expect("temp dir");

@@ -947,8 +947,12 @@ fn drive(
     let mut heartbeat = Every::new(Duration::from_millis(500), Instant::now());
 
     loop {
-        if let Some(through) = policy.next_grant(assembler.next(), granted, loop_started.elapsed())
-        {
+        if let Some(through) = policy.next_grant(
+            assembler.next(),
+            granted,
+            loop_started.elapsed(),
+            crashes.grant_ceiling(),
+        ) {
             let first = granted == 0;
             granted = through;
             clock_pub
@@ -1014,6 +1018,15 @@ fn drive(
         // Restarted agents say they are ready, crashed ones that they are done.
         sup.serve_joins()?;
         drain_ready(&ready_sub, sup, &mut reports)?;
+        for c in sup
+            .children
+            .iter()
+            .filter(|c| c.joined && c.status.is_none())
+        {
+            if let ChildRole::Agent { id } = c.role {
+                crashes.ready(id);
+            }
+        }
         let mut moved = false;
         while let Some(t) = assembler.pop() {
             sink.tick(t.k, &t.records, &t.events)?;

@@ -65,10 +65,19 @@ pub(crate) struct GrantPolicy {
 
 impl GrantPolicy {
     /// The new grant ("ticks k < through may run") when it moved, given the recorder's next
-    /// tick, the current grant and the wall time since the loop started: a window ahead of the
+    /// tick, the current grant, the wall time since the loop started and the ceiling a
+    /// restarting agent puts on it (`CrashSchedule::grant_ceiling`): a window ahead of the
     /// recorder at full pace, and no further than the wall clock allows when paced.
-    pub(crate) fn next_grant(&self, next: u64, granted: u64, elapsed: Duration) -> Option<u64> {
-        let limit = (next + self.window).min(self.ticks);
+    pub(crate) fn next_grant(
+        &self,
+        next: u64,
+        granted: u64,
+        elapsed: Duration,
+        ceiling: Option<u64>,
+    ) -> Option<u64> {
+        let limit = (next + self.window)
+            .min(self.ticks)
+            .min(ceiling.unwrap_or(u64::MAX));
         let target = match self.pace {
             Pace::Max => limit,
             Pace::Scaled(f) => ((elapsed.as_secs_f64() * f / self.dt) as u64 + 1).min(limit),
@@ -181,6 +190,8 @@ pub(crate) struct CrashSchedule {
     crashes: Vec<(u64, u32)>,
     /// (tick, node), sorted.
     restarts: Vec<(u64, u32)>,
+    /// (tick, node) of the restarted agents started but not yet ready.
+    starting: Vec<(u64, u32)>,
 }
 
 impl CrashSchedule {
@@ -240,10 +251,34 @@ impl CrashSchedule {
                 .position(|&(r, id)| id == vehicle && r > k)
             {
                 let (tick, _) = self.restarts.remove(pos);
+                self.starting.push((tick, vehicle));
                 out.push(AgentAction::Start { vehicle, tick });
             }
         }
         out
+    }
+
+    /// The restarted agent of `vehicle` said it is ready: its ports are open.
+    pub(crate) fn ready(&mut self, vehicle: u32) {
+        self.starting.retain(|&(_, v)| v != vehicle);
+    }
+
+    /// How far the grant may go while a restart is pending: ticks before r − 1 for the earliest
+    /// restart tick r whose agent is not ready yet (or not even started, its crash still to
+    /// come). Publishers send only to the subscribers that exist, so the plant's states of tick
+    /// r and the channel's deliveries of tick r (sent once the samples of r − 1 are in) must
+    /// wait until the restarted agent has subscribed; without this a slow start-up missed them
+    /// and the run deadlocked at r.
+    pub(crate) fn grant_ceiling(&self) -> Option<u64> {
+        let awaited = self
+            .restarts
+            .iter()
+            .filter(|&&(r, v)| self.crashes.iter().any(|&(c, cv)| cv == v && c < r));
+        self.starting
+            .iter()
+            .chain(awaited)
+            .map(|&(r, _)| r.saturating_sub(1))
+            .min()
     }
 }
 
@@ -386,24 +421,37 @@ mod tests {
     fn full_pace_grants_a_window_ahead_of_the_recorder() {
         let p = policy(Pace::Max);
         let z = Duration::ZERO;
-        assert_eq!(p.next_grant(0, 0, z), Some(100));
-        assert_eq!(p.next_grant(0, 100, z), None, "the recorder has not moved");
-        assert_eq!(p.next_grant(40, 100, z), Some(140));
+        assert_eq!(p.next_grant(0, 0, z, None), Some(100));
+        assert_eq!(
+            p.next_grant(0, 100, z, None),
+            None,
+            "the recorder has not moved"
+        );
+        assert_eq!(p.next_grant(40, 100, z, None), Some(140));
         // Never past K.
-        assert_eq!(p.next_grant(990, 1000, z), None);
-        assert_eq!(p.next_grant(950, 990, z), Some(1000));
+        assert_eq!(p.next_grant(990, 1000, z, None), None);
+        assert_eq!(p.next_grant(950, 990, z, None), Some(1000));
     }
 
     #[test]
     fn paced_grants_follow_the_wall_clock_and_never_pass_the_window() {
         let p = policy(Pace::Scaled(1.0));
         // 0.5 s of wall time at dt 0.01: ticks 0..=50 may run.
-        assert_eq!(p.next_grant(0, 0, Duration::from_millis(500)), Some(51));
-        assert_eq!(p.next_grant(0, 51, Duration::from_millis(505)), None);
+        assert_eq!(
+            p.next_grant(0, 0, Duration::from_millis(500), None),
+            Some(51)
+        );
+        assert_eq!(p.next_grant(0, 51, Duration::from_millis(505), None), None);
         // Far behind the clock: bounded by the recorder's window.
-        assert_eq!(p.next_grant(10, 51, Duration::from_secs(100)), Some(110));
+        assert_eq!(
+            p.next_grant(10, 51, Duration::from_secs(100), None),
+            Some(110)
+        );
         let fast = policy(Pace::Scaled(10.0));
-        assert_eq!(fast.next_grant(0, 0, Duration::from_millis(50)), Some(51));
+        assert_eq!(
+            fast.next_grant(0, 0, Duration::from_millis(50), None),
+            Some(51)
+        );
     }
 
     #[test]
@@ -513,6 +561,46 @@ mod tests {
                 }
             ]
         );
+    }
+
+    #[test]
+    fn a_pending_restart_holds_the_grant_before_its_tick_until_the_agent_is_ready() {
+        let schedule = FaultSchedule {
+            faults: vec![
+                fault(100, Some(105), FaultAction::AgentCrash { vehicle: 3 }),
+                fault(300, Some(400), FaultAction::AgentCrash { vehicle: 2 }),
+                // No crash before it: nobody is started for it, so it holds nothing.
+                fault(50, None, FaultAction::AgentRestart { vehicle: 1 }),
+            ],
+        };
+        let mut c = CrashSchedule::new(&schedule, 0..=3, 1000);
+        // Before any crash: ticks up to 104 − 1, so that neither states nor deliveries of tick
+        // 105 are sent before the restarted agent listens.
+        assert_eq!(c.grant_ceiling(), Some(104));
+        let p = policy(Pace::Max);
+        assert_eq!(
+            p.next_grant(0, 0, Duration::ZERO, c.grant_ceiling()),
+            Some(100)
+        );
+        assert_eq!(
+            p.next_grant(60, 100, Duration::ZERO, c.grant_ceiling()),
+            Some(104)
+        );
+        assert_eq!(c.due(100).len(), 2, "kill and start");
+        assert_eq!(c.grant_ceiling(), Some(104), "started, not ready yet");
+        assert_eq!(
+            p.next_grant(100, 104, Duration::ZERO, c.grant_ceiling()),
+            None
+        );
+        c.ready(3);
+        assert_eq!(c.grant_ceiling(), Some(399), "the next restart holds");
+        assert_eq!(
+            p.next_grant(100, 104, Duration::ZERO, c.grant_ceiling()),
+            Some(200)
+        );
+        assert_eq!(c.due(300).len(), 2);
+        c.ready(2);
+        assert_eq!(c.grant_ceiling(), None);
     }
 
     #[test]
