@@ -37,7 +37,7 @@ use super::scene::{
     SCENE_TOPIC, SceneState, ShoalEvent, ShoalVehicleState, TF_TOPIC, log_time_ns, pose_topic,
     stamp, state_topic,
 };
-use super::threaded::{Threaded, Worker};
+use super::threaded::{Pool, Threaded, Worker};
 
 /// Why a recording could not be written. Each names the file.
 #[derive(Debug, thiserror::Error)]
@@ -308,6 +308,8 @@ pub(crate) struct McapRecorder {
     fault: Counted<ShoalEvent>,
     topology: Counted<ShoalEvent>,
     other: Counted<ShoalEvent>,
+    /// On its thread: where an item's buffers go back to the feeding side (see [`McapFeed`]).
+    spare: Option<Spares>,
 }
 
 /// What crosses to the MCAP writer's thread.
@@ -322,31 +324,74 @@ pub(crate) enum McapInput {
     Events { k: u64, events: Vec<Event> },
 }
 
-/// Hand a tick to the MCAP writer: the events of every tick but the topology switches, which
-/// happen every tick and stay in `events.csv`, then the poses every `record_every` ticks (and at
-/// t_K), so that a frame shows its own tick's triggers and deliveries.
-pub(crate) fn send(
-    m: &mut Threaded<McapRecorder>,
-    view: &TickView<'_>,
-    record_every: u64,
-) -> io::Result<()> {
-    let events: Vec<Event> = view
-        .events
-        .iter()
-        .filter(|e| e.kind() != Some(EventKind::Topology))
-        .copied()
-        .collect();
-    if !events.is_empty() {
-        m.push(McapInput::Events { k: view.k, events })?;
+/// Items queued for the MCAP writer at most, and per hand-over.
+const QUEUE_BATCHES: usize = 64;
+const BATCH_ITEMS: usize = 64;
+
+/// Buffers that cross to the MCAP writer and come back (see [`Pool`]): every item a full queue
+/// holds and the two batches being filled and written.
+const SPARE_ITEMS: usize = (QUEUE_BATCHES + 2) * BATCH_ITEMS;
+
+/// The buffers of [`McapInput`], kept for reuse.
+#[derive(Debug, Clone)]
+struct Spares {
+    records: Pool<Vec<VehicleRecord>>,
+    events: Pool<Vec<Event>>,
+}
+
+/// The MCAP writer on its own thread, fed from the recorder's.
+pub(crate) struct McapFeed {
+    thread: Threaded<McapRecorder>,
+    spare: Spares,
+}
+
+impl McapFeed {
+    /// Start `mcap` on its thread.
+    pub(crate) fn spawn(mut mcap: McapRecorder) -> io::Result<Self> {
+        let spare = Spares {
+            records: Pool::new(SPARE_ITEMS),
+            events: Pool::new(SPARE_ITEMS),
+        };
+        mcap.spare = Some(spare.clone());
+        Ok(Self {
+            thread: Threaded::spawn(mcap, "mcap", BATCH_ITEMS, QUEUE_BATCHES)?,
+            spare,
+        })
     }
-    if view.last || view.k.is_multiple_of(record_every.max(1)) {
-        m.push(McapInput::Poses {
-            k: view.k,
-            leader_eta: view.leader.eta,
-            records: view.records.to_vec(),
-        })?;
+
+    /// Hand a tick over: the events of every tick but the topology switches, which happen every
+    /// tick and stay in `events.csv`, then the poses every `record_every` ticks (and at t_K), so
+    /// that a frame shows its own tick's triggers and deliveries.
+    pub(crate) fn send(&mut self, view: &TickView<'_>, record_every: u64) -> io::Result<()> {
+        let shown = |e: &&Event| e.kind() != Some(EventKind::Topology);
+        if view.events.iter().any(|e| shown(&e)) {
+            let mut events = self.spare.events.take();
+            events.clear();
+            events.extend(view.events.iter().filter(shown).copied());
+            self.thread.push(McapInput::Events { k: view.k, events })?;
+        }
+        if view.last || view.k.is_multiple_of(record_every.max(1)) {
+            let mut records = self.spare.records.take();
+            records.clear();
+            records.extend_from_slice(view.records);
+            self.thread.push(McapInput::Poses {
+                k: view.k,
+                leader_eta: view.leader.eta,
+                records,
+            })?;
+        }
+        Ok(())
     }
-    Ok(())
+
+    /// Hand over everything queued and wait until it is written.
+    pub(crate) fn flush(&mut self) -> io::Result<()> {
+        self.thread.flush()
+    }
+
+    /// Hand over everything queued and close the file.
+    pub(crate) fn finish(self) -> io::Result<McapCounts> {
+        self.thread.finish()
+    }
 }
 
 impl Worker for McapRecorder {
@@ -359,8 +404,20 @@ impl Worker for McapRecorder {
                 k,
                 leader_eta,
                 records,
-            } => self.poses(k, &leader_eta, &records),
-            McapInput::Events { k, events } => McapRecorder::events(self, k, &events),
+            } => {
+                let done = self.poses(k, &leader_eta, &records);
+                if let Some(spare) = &self.spare {
+                    spare.records.give(records);
+                }
+                done
+            }
+            McapInput::Events { k, events } => {
+                let done = McapRecorder::events(self, k, &events);
+                if let Some(spare) = &self.spare {
+                    spare.events.give(events);
+                }
+                done
+            }
         }
         .map_err(io::Error::other)
     }
@@ -470,6 +527,7 @@ impl McapRecorder {
             fault: Counted::new(&ctx, FAULT_TOPIC.into(), none()).map_err(sdk)?,
             topology: Counted::new(&ctx, TOPOLOGY_TOPIC.into(), none()).map_err(sdk)?,
             other: Counted::new(&ctx, OTHER_TOPIC.into(), none()).map_err(sdk)?,
+            spare: None,
             _ctx: ctx,
         })
     }

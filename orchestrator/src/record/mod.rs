@@ -22,8 +22,6 @@ use std::io;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use crossbeam::channel::{Receiver, Sender, bounded};
-
 use shoal_agents::{LeaderReference, LeaderState};
 use shoal_engine::{Member, Roster, TickSink};
 use shoal_protocol::time::{period_ticks, tick_time};
@@ -33,8 +31,8 @@ use shoal_protocol::{
 };
 
 use crate::metrics::{Communication, FaultMetrics, FollowerMetrics};
-use mcap::McapRecorder;
-use threaded::{Threaded, Worker};
+use mcap::{McapFeed, McapRecorder};
+use threaded::{Pool, Threaded, Worker};
 
 /// What the recorder needs to know about a run before tick 0.
 #[derive(Debug, Clone)]
@@ -96,7 +94,7 @@ pub(crate) struct Recorder {
     tally: tally::Tally,
     /// None for a metrics-only recorder (sweeps).
     csv: Option<csv::Csv>,
-    mcap: Option<Threaded<McapRecorder>>,
+    mcap: Option<McapFeed>,
     /// The live view (`--live`).
     live: Option<live::LiveSink>,
     /// Scratch for the tick being recorded.
@@ -111,7 +109,7 @@ pub(crate) struct Recorder {
     failure: Arc<Mutex<Option<String>>>,
     /// On its thread: where a recorded tick's buffers go back to the engine's side for the next
     /// tick (see [`RecorderThread`]).
-    spare: Option<Sender<TickBuffers>>,
+    spare: Option<Pool<TickBuffers>>,
 }
 
 /// A tick's records and events as they cross to the recorder's thread.
@@ -136,7 +134,7 @@ impl Recorder {
             .map_err(io::Error::other)?;
         let mut r = Self::metrics_only(setup);
         r.csv = Some(csv);
-        r.mcap = Some(Threaded::spawn(mcap, "mcap", 64, 64)?);
+        r.mcap = Some(McapFeed::spawn(mcap)?);
         Ok(r)
     }
 
@@ -334,7 +332,7 @@ impl Recorder {
         self.digest.tick(&view)?;
         self.tally.tick(&view)?;
         if let Some(m) = self.mcap.as_mut()
-            && let Err(e) = mcap::send(m, &view, self.setup.record_every)
+            && let Err(e) = m.send(&view, self.setup.record_every)
         {
             self.mcap = None;
             self.sink_failed(e);
@@ -469,8 +467,7 @@ impl Worker for Recorder {
             RecorderInput::Tick { k, records, events } => {
                 self.tick(k, &records, &events)?;
                 if let Some(spare) = &self.spare {
-                    // A full pool means the engine is ahead: these buffers are freed instead.
-                    let _ = spare.try_send((records, events));
+                    spare.give((records, events));
                 }
                 Ok(())
             }
@@ -504,12 +501,16 @@ const BATCH_TICKS: usize = 128;
 pub(crate) struct RecorderThread {
     thread: Threaded<Recorder>,
     failure: Arc<Mutex<Option<String>>>,
-    spare: Receiver<TickBuffers>,
+    spare: Pool<TickBuffers>,
 }
 
-/// Recorded ticks' buffers kept for reuse: two batches, what the engine fills while the recorder
-/// records the batch before.
-const SPARE_TICKS: usize = 2 * BATCH_TICKS;
+/// Batches queued for the recorder at most.
+const QUEUE_BATCHES: usize = 64;
+
+/// Recorded ticks' buffers kept for reuse: every tick a full queue holds and the two batches
+/// being filled and recorded. Two batches alone ran dry while the recorder idled (`SCHED_IDLE`
+/// until half its queue waits), and the engine's thread allocated every tick again.
+const SPARE_TICKS: usize = (QUEUE_BATCHES + 2) * BATCH_TICKS;
 
 impl RecorderThread {
     /// Start `recorder` on its thread.
@@ -521,15 +522,15 @@ impl RecorderThread {
             .is_some()
             .then(|| std::time::Duration::from_secs_f64(0.5 / live::LIVE_HZ));
         let failure = recorder.failure.clone();
-        let (spare_tx, spare) = bounded(SPARE_TICKS);
-        recorder.spare = Some(spare_tx);
-        Threaded::spawn_with_delay(recorder, "recorder", BATCH_TICKS, 64, max_delay).map(|thread| {
-            Self {
+        let spare = Pool::new(SPARE_TICKS);
+        recorder.spare = Some(spare.clone());
+        Threaded::spawn_with_delay(recorder, "recorder", BATCH_TICKS, QUEUE_BATCHES, max_delay).map(
+            |thread| Self {
                 thread,
                 failure,
                 spare,
-            }
-        })
+            },
+        )
     }
 
     /// A file sink failed: the run must stop (with the recording closed where it stands).
@@ -547,7 +548,7 @@ impl RecorderThread {
         records: &[VehicleRecord],
         events: &[Event],
     ) -> io::Result<()> {
-        let (mut r, mut e) = self.spare.try_recv().unwrap_or_default();
+        let (mut r, mut e) = self.spare.take();
         r.clear();
         r.extend_from_slice(records);
         e.clear();

@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicI32, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam::channel::{Sender, bounded};
+use crossbeam::channel::{Receiver, Sender, bounded};
 
 /// Set `tid`'s scheduling policy (0: the calling thread); false if the kernel refused.
 fn set_policy(tid: libc::pid_t, policy: libc::c_int) -> bool {
@@ -71,6 +71,34 @@ impl Background {
         } else if !self.idle && queued == 0 && set_policy(tid, libc::SCHED_IDLE) {
             self.idle = true;
         }
+    }
+}
+
+/// Buffers that go back to the side that fills them once a worker is done with them: a buffer
+/// allocated on one thread and freed on the other costs both glibc's allocator time (perf,
+/// docs/decisions.md "Outputs"). Sized for what a full queue holds, so that a worker that fell
+/// behind (idle, see [`Background`]) does not leave its feeder allocating again.
+#[derive(Debug, Clone)]
+pub(crate) struct Pool<T> {
+    tx: Sender<T>,
+    rx: Receiver<T>,
+}
+
+impl<T: Default> Pool<T> {
+    /// A pool that keeps up to `capacity` buffers; more are freed.
+    pub(crate) fn new(capacity: usize) -> Self {
+        let (tx, rx) = bounded(capacity);
+        Self { tx, rx }
+    }
+
+    /// A kept buffer, or a new empty one.
+    pub(crate) fn take(&self) -> T {
+        self.rx.try_recv().unwrap_or_default()
+    }
+
+    /// Keep `buf` for a later [`take`](Self::take) (freed when the pool is full).
+    pub(crate) fn give(&self, buf: T) {
+        let _ = self.tx.try_send(buf);
     }
 }
 
