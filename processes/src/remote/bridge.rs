@@ -108,9 +108,11 @@ fn serve(run_id: &str, listen: &str, users: &std::path::Path) -> Result<(), Brid
             let (session, run_id, entry) = (session.clone(), run_id.to_string(), entry.clone());
             std::thread::spawn(move || seat(&session, &run_id, &entry, query, seated));
         }
-        let moved = states.drain()? + records.drain()? + events.drain()?;
-        if moved == 0 {
-            std::thread::sleep(Duration::from_millis(1));
+        let (a, b, c) = (states.drain()?, records.drain()?, events.drain()?);
+        if a.sent + b.sent + c.sent == 0 {
+            // With nobody outside subscribed there is nothing to be quick for.
+            let wanted = a.wanted || b.wanted || c.wanted;
+            std::thread::sleep(Duration::from_millis(if wanted { 1 } else { 10 }));
         }
     }
     Ok(())
@@ -171,14 +173,23 @@ impl<T: std::fmt::Debug + ZeroCopySend + IntoBytes + Immutable + 'static> Forwar
         })
     }
 
-    /// Forward everything waiting; returns how many messages went.
-    fn drain(&self) -> Result<usize, BridgeError> {
-        let mut n = 0;
+    /// Forward everything waiting, or drop it while no subscriber outside matches (a put that
+    /// nobody receives still costs its copy and its send).
+    fn drain(&self) -> Result<Drained, BridgeError> {
+        let wanted = self
+            .publisher
+            .matching_status()
+            .wait()
+            .map_or(true, |m| m.matching());
+        let mut sent = 0;
         while let Some(msg) = self
             .sub
             .receive()
             .map_err(|e| IpcError::new("bridge tap", e))?
         {
+            if !wanted {
+                continue;
+            }
             let mut bytes =
                 Vec::with_capacity(size_of::<TickHeader>() + size_of_val(msg.payload()));
             bytes.extend_from_slice(msg.user_header().as_bytes());
@@ -187,10 +198,18 @@ impl<T: std::fmt::Debug + ZeroCopySend + IntoBytes + Immutable + 'static> Forwar
                 .put(bytes)
                 .wait()
                 .map_err(zerr("publishing a tapped message"))?;
-            n += 1;
+            sent += 1;
         }
-        Ok(n)
+        Ok(Drained { sent, wanted })
     }
+}
+
+/// What one [`Forward::drain`] did.
+struct Drained {
+    /// Messages put on the network.
+    sent: usize,
+    /// Whether a subscriber outside matched.
+    wanted: bool,
 }
 
 /// Answer one join query on `join/<node id>`: join the run for that vehicle (the only one the
