@@ -70,14 +70,20 @@ fn usv_2_driven_by_shoal_agent_join_gives_the_internal_runs_digests_and_events()
     let attach = run.next_line(Duration::from_secs(10)).unwrap_or_default();
     let expected = format!("shoal agent --join {} --vehicle \"USV 2\"", run.run_id);
     assert!(attach.contains(&expected), "attach line: {attach}");
-    // `shoal ps --json` marks it external.
-    let ps = shoal(&["ps", "--json"], Duration::from_secs(10));
-    let doc: serde_json::Value = serde_json::from_slice(&ps.stdout).expect("ps json");
-    let entry = doc["runs"]
-        .as_array()
-        .and_then(|runs| runs.iter().find(|r| r["run_id"] == run.run_id.as_str()))
-        .cloned()
-        .expect("the run in ps --json");
+    // `shoal ps --json` marks it external. The attach line comes before the run registers (a
+    // joiner waits for that, roles::join_main): on a busy machine ps may not list it yet.
+    let mut entry = None;
+    let listed = eventually(Duration::from_secs(10), || {
+        let ps = shoal(&["ps", "--json"], Duration::from_secs(10));
+        let doc: serde_json::Value = serde_json::from_slice(&ps.stdout).unwrap_or_default();
+        entry = doc["runs"]
+            .as_array()
+            .and_then(|runs| runs.iter().find(|r| r["run_id"] == run.run_id.as_str()))
+            .cloned();
+        entry.is_some()
+    });
+    assert!(listed, "the run {} in ps --json", run.run_id);
+    let entry = entry.expect("listed");
     let externals: Vec<&str> = entry["vehicles"]
         .as_array()
         .map(|v| {
