@@ -2,7 +2,12 @@
 # The whole test suite beside two CPU-bound busy loops (not in CI): no test may depend on the
 # machine's speed. The loops are killed however the suite ends.
 #
-#   scripts/test-under-load.sh            # runs `cargo test --release --workspace`
+#   scripts/test-under-load.sh                  # the README's build and test command
+#   scripts/test-under-load.sh --no-fail-fast   # extra options go to `cargo test`
+#
+# It builds and tests with `--all-features`, as the README's command does: a binary built
+# without the zenoh feature fails every remote test. The Python and npm installs of the README
+# must have been made (the Foxglove client of tests/live-client included).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 hogs=()
@@ -12,5 +17,5 @@ for _ in 1 2; do
     sh -c 'while :; do :; done' &
     hogs+=("$!")
 done
-cargo build --release
-cargo test --release --workspace "$@"
+cargo build --release --all-features
+cargo test --release --workspace --all-features "$@"
