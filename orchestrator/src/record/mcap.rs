@@ -37,7 +37,7 @@ use super::scene::{
     SCENE_TOPIC, SceneState, ShoalEvent, ShoalVehicleState, TF_TOPIC, log_time_ns, pose_topic,
     stamp, state_topic,
 };
-use super::threaded::{Pool, Threaded, Worker};
+use super::threaded::{Pool, Threaded, Worker, pool_capacity};
 
 /// Why a recording could not be written. Each names the file.
 #[derive(Debug, thiserror::Error)]
@@ -348,8 +348,9 @@ pub(crate) struct McapFeed {
 impl McapFeed {
     /// Start `mcap` on its thread.
     pub(crate) fn spawn(mut mcap: McapRecorder) -> io::Result<Self> {
+        let record_bytes = mcap.poses.len() * std::mem::size_of::<VehicleRecord>();
         let spare = Spares {
-            records: Pool::new(SPARE_ITEMS),
+            records: Pool::new(pool_capacity(SPARE_ITEMS, 2 * BATCH_ITEMS, record_bytes)),
             events: Pool::new(SPARE_ITEMS),
         };
         mcap.spare = Some(spare.clone());

@@ -508,8 +508,9 @@ pub(crate) struct RecorderThread {
 const QUEUE_BATCHES: usize = 64;
 
 /// Recorded ticks' buffers kept for reuse: every tick a full queue holds and the two batches
-/// being filled and recorded. Two batches alone ran dry while the recorder idled (`SCHED_IDLE`
-/// until half its queue waits), and the engine's thread allocated every tick again.
+/// being filled and recorded (fewer for a large swarm, `threaded::POOL_BYTES`). Two batches
+/// alone ran dry while the recorder idled (`SCHED_IDLE` until half its queue waits), and the
+/// engine's thread allocated every tick again.
 const SPARE_TICKS: usize = (QUEUE_BATCHES + 2) * BATCH_TICKS;
 
 impl RecorderThread {
@@ -522,7 +523,12 @@ impl RecorderThread {
             .is_some()
             .then(|| std::time::Duration::from_secs_f64(0.5 / live::LIVE_HZ));
         let failure = recorder.failure.clone();
-        let spare = Pool::new(SPARE_TICKS);
+        let tick_bytes = recorder.vehicles.len() * std::mem::size_of::<VehicleRecord>();
+        let spare = Pool::new(threaded::pool_capacity(
+            SPARE_TICKS,
+            2 * BATCH_TICKS,
+            tick_bytes,
+        ));
         recorder.spare = Some(spare.clone());
         Threaded::spawn_with_delay(recorder, "recorder", BATCH_TICKS, QUEUE_BATCHES, max_delay).map(
             |thread| Self {

@@ -84,6 +84,16 @@ pub(crate) struct Pool<T> {
     rx: Receiver<T>,
 }
 
+/// The most bytes of record buffers a pool keeps: a full queue of a large swarm's ticks is
+/// hundreds of MB, which a pool must not hold for the rest of the run.
+pub(crate) const POOL_BYTES: usize = 64 << 20;
+
+/// Buffers a pool keeps: `wanted`, or fewer when each holds `bytes_each` bytes and `wanted` of
+/// them would pass [`POOL_BYTES`] (never fewer than `floor`).
+pub(crate) fn pool_capacity(wanted: usize, floor: usize, bytes_each: usize) -> usize {
+    (POOL_BYTES / bytes_each.max(1)).clamp(floor.min(wanted), wanted)
+}
+
 impl<T: Default> Pool<T> {
     /// A pool that keeps up to `capacity` buffers; more are freed.
     pub(crate) fn new(capacity: usize) -> Self {
@@ -268,6 +278,29 @@ impl<W: Worker> Threaded<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pool_keeps_what_the_queue_holds_unless_that_passes_its_memory_bound() {
+        // The paper mission: six ~0.5 KB records a tick, the whole queue fits.
+        assert_eq!(pool_capacity(8448, 256, 6 * 500), 8448);
+        // 250 followers: 125 KB a tick, 64 MiB hold 536 ticks.
+        assert_eq!(pool_capacity(8448, 256, 250 * 500), 536);
+        // Never below the floor, never above what is wanted.
+        assert_eq!(pool_capacity(8448, 256, 64 << 20), 256);
+        assert_eq!(pool_capacity(100, 256, 1), 100);
+        let pool: Pool<Vec<u8>> = Pool::new(1);
+        pool.give(vec![1]);
+        pool.give(vec![2]);
+        assert_eq!(
+            pool.take(),
+            vec![1],
+            "the first buffer kept, the second freed"
+        );
+        assert!(
+            pool.take().is_empty(),
+            "an empty pool hands out a new buffer"
+        );
+    }
 
     /// Sums numbers; fails on a negative one.
     struct Sum(i64);
