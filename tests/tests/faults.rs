@@ -368,13 +368,19 @@ const KINDS: [&str; 12] = [
     "agent_crash",
 ];
 
-#[test]
-fn mixed_fault_script_gives_the_same_run_in_both_engines() {
-    let tmp = tempfile::tempdir().expect("temp dir");
-    let f = tmp.path().join("mixed.toml");
-    std::fs::write(&f, MIXED).expect("write");
+/// The paper scenario for `duration` s with `faults`, in the inline and then the process engine
+/// (each within `timeout`), into folders under `tmp`; both must give the same trace and channel
+/// digests. Returns the two run folders.
+fn in_both_engines(
+    tmp: &Path,
+    faults: &str,
+    duration: &str,
+    timeout: Duration,
+) -> (PathBuf, PathBuf) {
+    let f = tmp.join("faults.toml");
+    std::fs::write(&f, faults).expect("write faults");
     let run = |engine: &str| {
-        let dir = tmp.path().join(engine);
+        let dir = tmp.join(engine);
         let out = shoal(
             &[
                 "run",
@@ -383,13 +389,13 @@ fn mixed_fault_script_gives_the_same_run_in_both_engines() {
                 "--quiet",
                 "--no-report",
                 "--duration",
-                "200",
+                duration,
                 "--faults",
                 f.to_str().expect("p"),
                 "--out",
                 dir.to_str().expect("p"),
             ],
-            Duration::from_secs(180),
+            timeout,
         );
         assert!(out.status.success(), "{engine}: {}", describe(&out));
         dir
@@ -401,6 +407,14 @@ fn mixed_fault_script_gives_the_same_run_in_both_engines() {
         assert!(a[digest].is_string(), "{digest} in {a}");
         assert_eq!(a[digest], b[digest], "{digest}: inline against processes");
     }
+    (inline, procs)
+}
+
+#[test]
+fn mixed_fault_script_gives_the_same_run_in_both_engines() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let (inline, procs) = in_both_engines(tmp.path(), MIXED, "200", Duration::from_secs(180));
+    let b = metrics(&procs);
     for file in ["events.csv", "trajectory.csv"] {
         let fa = std::fs::read(inline.join(file)).expect("inline file");
         let fb = std::fs::read(procs.join(file)).expect("process file");
@@ -454,38 +468,8 @@ const QUICK_RESTARTS: &str = "\
 #[test]
 fn an_agent_restarted_right_after_its_crash_rejoins_in_the_process_engine() {
     let tmp = tempfile::tempdir().expect("temp dir");
-    let f = tmp.path().join("quick.toml");
-    std::fs::write(&f, QUICK_RESTARTS).expect("write");
-    let run = |engine: &str| {
-        let dir = tmp.path().join(engine);
-        let out = shoal(
-            &[
-                "run",
-                "--engine",
-                engine,
-                "--quiet",
-                "--no-report",
-                "--duration",
-                "30",
-                "--faults",
-                f.to_str().expect("p"),
-                "--out",
-                dir.to_str().expect("p"),
-            ],
-            Duration::from_secs(120),
-        );
-        assert!(out.status.success(), "{engine}: {}", describe(&out));
-        metrics(&dir)
-    };
-    let (inline, procs) = (run("inline"), run("processes"));
-    assert_eq!(procs["engine"], "processes");
-    for digest in ["trace_digest", "channel_digest"] {
-        assert!(inline[digest].is_string(), "{digest} in {inline}");
-        assert_eq!(
-            inline[digest], procs[digest],
-            "{digest}: inline against processes"
-        );
-    }
+    let (_, procs) = in_both_engines(tmp.path(), QUICK_RESTARTS, "30", Duration::from_secs(120));
+    let procs = metrics(&procs);
     // The plant, the channel, six agents and the three restarted ones each said they were done.
     assert_eq!(
         procs["wakeups"]["processes_reporting"], 11,
