@@ -4,6 +4,8 @@
 //! microseconds), then bounded `sched_yield` (wins when the sender shares this core: it gets the
 //! CPU at once instead of after a timeslice), then blocking on the transport's wake-up primitive
 //! (an iceoryx2 event listener, a channel's `recv_timeout`) so an idle receiver costs nothing.
+//! A yield that comes back late means another program's busy task got the CPU: the waiter then
+//! parks at once for a while (`YieldGate`).
 //!
 //! [`Waiter`] knows nothing about the transport: it is handed a non-blocking `poll` and a
 //! `block(timeout)` and always has a deadline, so a dead peer is an error, never a hang. The
@@ -102,6 +104,64 @@ pub struct Waiter {
     strategy: WaitStrategy,
     max_block: Duration,
     counts: WakeCounts,
+    /// Whether its yields go to the lockstep's peers or to another program's busy task.
+    gate: YieldGate,
+}
+
+/// A `sched_yield` that comes back this late gave the CPU to a task that kept it for a slice; a
+/// lockstep peer hands it back within microseconds. Beside two busy loops most late yields took
+/// 1–4 ms; with 2 ms as the bound the gate caught too few of them to pay (2 361–2 717 ticks/s).
+const LATE_YIELD: Duration = Duration::from_millis(1);
+/// The back-off after a late yield on its own.
+const FIRST_BACKOFF: Duration = Duration::from_micros(500);
+/// The longest back-off: a try costs up to one busy task's slice, once a second at most.
+const MAX_BACKOFF: Duration = Duration::from_secs(1);
+/// FIRST_BACKOFF · 2^(MAX_LEVEL − 1) ≥ MAX_BACKOFF.
+const MAX_LEVEL: u32 = 12;
+/// A late yield within this many on-time yields of the last one doubles the back-off.
+const PERSIST: u32 = 64;
+
+/// Whether a `Hybrid` waiter yields. Beside a CPU-bound task of another program a yield hands
+/// that task the CPU, and on EEVDF nothing takes it back before the next scheduler tick (4 ms
+/// at HZ = 250) or a wake-up on that CPU, while a parked waiter is woken at once: beside two
+/// busy loops the paper mission ran 4 478–4 761 ticks/s parking at once against 1 938–2 056
+/// yielding first (and 10 268 against 31 149 on a quiet machine, where yielding wins). A late
+/// yield is the sign. One on its own (the recording threads' bursts in a quiet run, a page
+/// fault) costs FIRST_BACKOFF of parking; late yields that keep coming after each back-off mean
+/// a busy machine, and the back-off doubles up to MAX_BACKOFF so that the tries cost little.
+/// Tried first: a fixed 20 ms back-off (no better than always yielding: nine processes each
+/// try every 20 ms) and a fixed 1 s one (a quiet run parked throughout after one late yield at
+/// start-up, and for a second after every recording burst: 10 958–11 692 ticks/s).
+#[derive(Debug, Clone, Copy, Default)]
+struct YieldGate {
+    /// No yields before this instant.
+    off_until: Option<Instant>,
+    /// How many times the back-off has doubled, plus one (0 before the first late yield).
+    level: u32,
+    /// On-time yields since the last late one.
+    on_time: u32,
+}
+
+impl YieldGate {
+    fn open(&self, now: Instant) -> bool {
+        self.off_until.is_none_or(|t| now >= t)
+    }
+
+    /// One yield took `took`, ending at `now`.
+    fn observe(&mut self, took: Duration, now: Instant) {
+        if took < LATE_YIELD {
+            self.on_time = self.on_time.saturating_add(1);
+            return;
+        }
+        self.level = if self.level > 0 && self.on_time < PERSIST {
+            (self.level + 1).min(MAX_LEVEL)
+        } else {
+            1
+        };
+        self.on_time = 0;
+        let backoff = (FIRST_BACKOFF * (1 << (self.level - 1))).min(MAX_BACKOFF);
+        self.off_until = Some(now + backoff);
+    }
 }
 
 /// Polls between two clock reads in the spin phase of `Hybrid` (its budget is a few µs).
@@ -140,6 +200,7 @@ impl Waiter {
             strategy,
             max_block: Duration::from_millis(50),
             counts: WakeCounts::default(),
+            gate: YieldGate::default(),
         }
     }
 
@@ -232,15 +293,26 @@ impl Waiter {
                         return Err(timeout(now));
                     }
                 }
+                if !self.gate.open(now) {
+                    return self.block_phase(start, deadline, poll, block);
+                }
                 while now < yield_end {
+                    let before = now;
                     std::thread::yield_now();
+                    now = Instant::now();
+                    // Counted even when the message came meanwhile: its producer ran only
+                    // after the other task's slice.
+                    self.gate
+                        .observe(now.saturating_duration_since(before), now);
                     if let Some(v) = poll().map_err(WaitError::Source)? {
                         self.counts.yielded += 1;
                         return Ok(v);
                     }
-                    now = Instant::now();
                     if now >= deadline {
                         return Err(timeout(now));
+                    }
+                    if !self.gate.open(now) {
+                        break;
                     }
                 }
                 self.block_phase(start, deadline, poll, block)
@@ -279,6 +351,100 @@ impl Waiter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const ON_TIME: Duration = Duration::from_micros(5);
+
+    #[test]
+    fn a_hybrid_waiter_behind_a_closed_gate_parks_without_yielding() {
+        let strategy = WaitStrategy::Hybrid {
+            spin: Duration::ZERO,
+            yield_for: Duration::from_secs(5),
+        };
+        for closed in [false, true] {
+            let mut w = Waiter::new(strategy);
+            if closed {
+                w.gate.observe(LATE_YIELD, Instant::now());
+            }
+            let polls = Cell::new(0u32);
+            let r = w.wait(
+                Instant::now() + Duration::from_secs(10),
+                || {
+                    polls.set(polls.get() + 1);
+                    Ok::<_, ()>((polls.get() > 1).then_some(1))
+                },
+                |_| Ok(Some(2)),
+            );
+            // Open: the poll after the first yield finds the item (even if that yield was late);
+            // closed: the first block gives it.
+            assert_eq!(r.ok(), Some(if closed { 2 } else { 1 }), "closed {closed}");
+            assert_eq!(w.counts().yielded, u64::from(!closed));
+            assert_eq!(w.counts().blocked, u64::from(closed));
+        }
+    }
+
+    #[test]
+    fn on_time_yields_keep_the_gate_open() {
+        let t0 = Instant::now();
+        let mut g = YieldGate::default();
+        for i in 0..1000 {
+            g.observe(ON_TIME, t0 + ON_TIME * i);
+        }
+        assert!(g.open(t0 + ON_TIME * 1000));
+        assert_eq!(g.level, 0);
+    }
+
+    #[test]
+    fn a_late_yield_on_its_own_closes_the_gate_for_the_first_backoff() {
+        let t0 = Instant::now();
+        let mut g = YieldGate::default();
+        g.observe(LATE_YIELD - Duration::from_nanos(1), t0);
+        assert!(g.open(t0), "just under the bound is on time");
+        g.observe(LATE_YIELD, t0);
+        assert!(!g.open(t0 + FIRST_BACKOFF - Duration::from_nanos(1)));
+        assert!(g.open(t0 + FIRST_BACKOFF));
+    }
+
+    #[test]
+    fn late_yields_that_keep_coming_double_the_backoff_up_to_its_cap() {
+        let mut now = Instant::now();
+        let mut g = YieldGate::default();
+        let mut backoffs = Vec::new();
+        for _ in 0..16 {
+            g.observe(LATE_YIELD, now);
+            let until = g.off_until.expect("closed");
+            backoffs.push(until - now);
+            // The try after the back-off: a few on-time yields, then a late one again.
+            now = until;
+            for _ in 0..PERSIST - 1 {
+                g.observe(ON_TIME, now);
+            }
+        }
+        let ms = |d: &Duration| d.as_micros() as f64 / 1000.0;
+        let got: Vec<f64> = backoffs.iter().map(ms).collect();
+        assert_eq!(
+            &got[..4],
+            &[0.5, 1.0, 2.0, 4.0],
+            "doubling from FIRST_BACKOFF: {got:?}"
+        );
+        assert_eq!(backoffs[10], Duration::from_micros(512_000));
+        assert!(backoffs[11..].iter().all(|&b| b == MAX_BACKOFF), "{got:?}");
+    }
+
+    #[test]
+    fn a_late_yield_after_enough_on_time_ones_starts_again_at_the_first_backoff() {
+        let t0 = Instant::now();
+        let mut g = YieldGate::default();
+        g.observe(LATE_YIELD, t0);
+        g.observe(LATE_YIELD, t0);
+        g.observe(LATE_YIELD, t0);
+        assert_eq!(g.off_until, Some(t0 + FIRST_BACKOFF * 4));
+        let t1 = t0 + Duration::from_secs(1);
+        for _ in 0..PERSIST {
+            g.observe(ON_TIME, t1);
+        }
+        g.observe(LATE_YIELD, t1);
+        assert_eq!(g.off_until, Some(t1 + FIRST_BACKOFF));
+    }
     use std::cell::Cell;
 
     fn run(strategy: WaitStrategy, ready_after_polls: u32) -> (Result<u32, WaitError<()>>, Waiter) {
