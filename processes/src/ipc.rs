@@ -37,7 +37,7 @@ use shoal_protocol::lockstep::{
 use shoal_protocol::names;
 use shoal_protocol::{Command, Delivery, Event, ScheduledFault, VehicleRecord, VehicleState};
 
-use crate::wait::{WaitStrategy, Waiter};
+use crate::wait::{GateTrial, WaitStrategy, Waiter};
 
 /// The iceoryx2 service variant of every process (inter-process, single-threaded ports).
 pub(crate) type Svc = iceoryx2::service::ipc::Service;
@@ -583,6 +583,8 @@ pub(crate) struct Parker {
     /// "Waiting for tick k", or `NOT_PARKED`; read by every waker before it notifies.
     park: EntryHandleMut<Svc, u64, ParkWord>,
     waiter: Waiter,
+    /// Whether the waiter obeys its yield gate.
+    trial: GateTrial,
     /// Blocks that timed out without a wake-up and then found the data: lost wake-ups that the
     /// safety net rescued (0 when the fence pairing works).
     rescued: u64,
@@ -631,6 +633,7 @@ impl Parker {
             _writer: writer,
             park,
             waiter: Waiter::new(strategy).with_max_block(SAFETY_NET),
+            trial: GateTrial::default(),
             rescued: 0,
         })
     }
@@ -680,10 +683,12 @@ impl Parker {
             || -> Result<Option<()>, WaitError> { Ok((ready.borrow_mut())()?.then_some(())) };
         let timed_out = Cell::new(false);
         let (park, listener) = (&self.park, &self.listener);
+        let now = Instant::now();
+        self.waiter.set_gated(self.trial.obey(tick, now));
         // Duration::MAX (a restarted agent waiting for its first tick) is "no deadline".
-        let until = Instant::now()
+        let until = now
             .checked_add(deadline)
-            .unwrap_or_else(|| Instant::now() + Duration::from_secs(u64::from(u32::MAX)));
+            .unwrap_or_else(|| now + Duration::from_secs(u64::from(u32::MAX)));
         let result = self.waiter.wait(until, check, |slice| {
             park.update_with_copy(ParkWord { tick });
             // StoreLoad: our park word must be visible before we look at the data once more;

@@ -106,6 +106,8 @@ pub struct Waiter {
     counts: WakeCounts,
     /// Whether its yields go to the lockstep's peers or to another program's busy task.
     gate: YieldGate,
+    /// Whether it obeys its gate (it watches its yields either way).
+    gated: bool,
 }
 
 /// A `sched_yield` that comes back this late gave the CPU to a task that kept it for a slice; a
@@ -164,6 +166,81 @@ impl YieldGate {
     }
 }
 
+/// Every TRIAL_EVERY ticks, from tick TRIAL_AT on, the lockstep's waiters run TRIAL_TICKS ticks
+/// yielding regardless and TRIAL_TICKS obeying their gates, and keep the faster way until the
+/// next trial. Ticks, not time, mark the windows, so that every process tries the same way at
+/// once (each measures the whole lockstep's pace, which its own choice is only a part of).
+/// Windows of 64 ticks (a few ms) misled: the way tried second ran on the scheduler's credit
+/// from the first and won beside a build where it loses over a run; 512 chose right beside two
+/// busy loops, beside a build and quiet, in every run looked at.
+const TRIAL_EVERY: u64 = 16_384;
+const TRIAL_AT: u64 = 256;
+const TRIAL_TICKS: u64 = 512;
+
+/// Whether the lockstep's waiters obey their yield gates, found by trying both. The gate pays
+/// beside CPU-bound loops, where a late yield means the CPU is gone for a slice, and costs
+/// beside a build, whose many short tasks give a yielder the CPU back sooner than a parked
+/// process is woken; quiet, both ways are alike (measured in `BENCHMARKS.md`). The measured
+/// pace decides, not a rule about the load. Sans-IO: the tick and the time are handed in.
+#[derive(Debug, Clone, Copy)]
+pub struct GateTrial {
+    obey: bool,
+    /// The epoch (tick / TRIAL_EVERY), first tick and time of this trial's two windows.
+    plain_from: Option<(u64, u64, Instant)>,
+    gated_from: Option<(u64, u64, Instant)>,
+    /// The epoch whose trial has been decided.
+    decided: Option<u64>,
+}
+
+impl Default for GateTrial {
+    fn default() -> Self {
+        GateTrial {
+            obey: true,
+            plain_from: None,
+            gated_from: None,
+            decided: None,
+        }
+    }
+}
+
+impl GateTrial {
+    /// Whether a wait for `tick`, starting at `now`, obeys the gate.
+    pub fn obey(&mut self, tick: u64, now: Instant) -> bool {
+        let (epoch, phase) = (tick / TRIAL_EVERY, tick % TRIAL_EVERY);
+        let mark = |m: &mut Option<(u64, u64, Instant)>| {
+            if m.is_none_or(|(e, _, _)| e != epoch) {
+                *m = Some((epoch, tick, now));
+            }
+        };
+        if phase < TRIAL_AT {
+            return self.obey;
+        }
+        if phase < TRIAL_AT + TRIAL_TICKS {
+            mark(&mut self.plain_from);
+            return false;
+        }
+        if phase < TRIAL_AT + 2 * TRIAL_TICKS {
+            mark(&mut self.gated_from);
+            return true;
+        }
+        if self.decided != Some(epoch) {
+            self.decided = Some(epoch);
+            // Both windows seen in full in this epoch (a restarted agent may join mid-trial).
+            if let (Some((pe, pk, pt)), Some((ge, gk, gt))) = (self.plain_from, self.gated_from)
+                && pe == epoch
+                && ge == epoch
+                && gk > pk
+                && tick > gk
+            {
+                let plain = gt.saturating_duration_since(pt).as_secs_f64() / (gk - pk) as f64;
+                let gated = now.saturating_duration_since(gt).as_secs_f64() / (tick - gk) as f64;
+                self.obey = gated <= plain;
+            }
+        }
+        self.obey
+    }
+}
+
 /// Polls between two clock reads in the spin phase of `Hybrid` (its budget is a few µs).
 const SPIN_POLLS_PER_CHECK: u32 = 8;
 
@@ -201,6 +278,7 @@ impl Waiter {
             max_block: Duration::from_millis(50),
             counts: WakeCounts::default(),
             gate: YieldGate::default(),
+            gated: true,
         }
     }
 
@@ -208,6 +286,12 @@ impl Waiter {
     pub fn with_max_block(mut self, d: Duration) -> Self {
         self.max_block = d.max(Duration::from_micros(1));
         self
+    }
+
+    /// Whether a `Hybrid` waiter parks at once while its yields come back late (the default) or
+    /// yields regardless; [`GateTrial`] chooses.
+    pub fn set_gated(&mut self, gated: bool) {
+        self.gated = gated;
     }
 
     /// Counts since creation or the last [`Waiter::take_counts`].
@@ -293,7 +377,7 @@ impl Waiter {
                         return Err(timeout(now));
                     }
                 }
-                if !self.gate.open(now) {
+                if self.gated && !self.gate.open(now) {
                     return self.block_phase(start, deadline, poll, block);
                 }
                 while now < yield_end {
@@ -311,7 +395,7 @@ impl Waiter {
                     if now >= deadline {
                         return Err(timeout(now));
                     }
-                    if !self.gate.open(now) {
+                    if self.gated && !self.gate.open(now) {
                         break;
                     }
                 }
@@ -380,6 +464,65 @@ mod tests {
             assert_eq!(w.counts().yielded, u64::from(!closed));
             assert_eq!(w.counts().blocked, u64::from(closed));
         }
+    }
+
+    /// Run the trial of `epoch` from `t0`, each tick of its plain window taking `plain` and
+    /// each of its gated window `gated`, up to the first tick after it.
+    fn trial_in(t: &mut GateTrial, epoch: u64, t0: Instant, plain: Duration, gated: Duration) {
+        let base = epoch * TRIAL_EVERY + TRIAL_AT;
+        let mut now = t0;
+        for k in base..base + TRIAL_TICKS {
+            assert!(!t.obey(k, now), "tick {k} is in the plain window");
+            now += plain;
+        }
+        for k in base + TRIAL_TICKS..base + 2 * TRIAL_TICKS {
+            assert!(t.obey(k, now), "tick {k} is in the gated window");
+            now += gated;
+        }
+        t.obey(base + 2 * TRIAL_TICKS, now);
+    }
+
+    #[test]
+    fn the_trial_keeps_the_faster_way_until_the_next_one() {
+        let us = Duration::from_micros;
+        let t0 = Instant::now();
+        let mut t = GateTrial::default();
+        assert!(t.obey(0, t0), "obeys the gate before the first trial");
+        assert!(t.obey(TRIAL_AT - 1, t0));
+        trial_in(&mut t, 0, t0, us(20), us(21));
+        assert!(
+            !t.obey(TRIAL_AT + 2 * TRIAL_TICKS + 1, t0),
+            "plain was faster"
+        );
+        assert!(
+            !t.obey(TRIAL_EVERY + TRIAL_AT - 1, t0),
+            "until the next trial"
+        );
+        trial_in(&mut t, 1, t0, us(400), us(190));
+        assert!(
+            t.obey(TRIAL_EVERY + TRIAL_AT + 2 * TRIAL_TICKS + 1, t0),
+            "gated was faster"
+        );
+        // A tie keeps the gate.
+        trial_in(&mut t, 2, t0, us(30), us(30));
+        assert!(t.obey(3 * TRIAL_EVERY - 1, t0));
+    }
+
+    #[test]
+    fn a_trial_seen_only_in_part_changes_nothing() {
+        let us = Duration::from_micros;
+        let t0 = Instant::now();
+        let mut t = GateTrial::default();
+        trial_in(&mut t, 0, t0, us(20), us(40));
+        assert!(!t.obey(TRIAL_AT + 2 * TRIAL_TICKS, t0));
+        // A process that joins in epoch 1's gated window (a restarted agent) has no plain
+        // window of that epoch to compare with, and the one of epoch 0 does not count.
+        let late = TRIAL_EVERY + TRIAL_AT + TRIAL_TICKS + 10;
+        assert!(t.obey(late, t0));
+        assert!(
+            !t.obey(late + TRIAL_TICKS, t0 + Duration::from_secs(5)),
+            "kept plain"
+        );
     }
 
     #[test]
