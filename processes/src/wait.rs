@@ -5,7 +5,8 @@
 //! CPU at once instead of after a timeslice), then blocking on the transport's wake-up primitive
 //! (an iceoryx2 event listener, a channel's `recv_timeout`) so an idle receiver costs nothing.
 //! A yield that comes back late means another program's busy task got the CPU: the waiter then
-//! parks at once for a while (`YieldGate`).
+//! parks at once for a while (`YieldGate`), where the lockstep's trials find that this pays
+//! (`GateTrial`).
 //!
 //! [`Waiter`] knows nothing about the transport: it is handed a non-blocking `poll` and a
 //! `block(timeout)` and always has a deadline, so a dead peer is an error, never a hang. The
@@ -138,7 +139,8 @@ const PERSIST: u32 = 64;
 struct YieldGate {
     /// No yields before this instant.
     off_until: Option<Instant>,
-    /// How many times the back-off has doubled, plus one (0 before the first late yield).
+    /// How many times the back-off has doubled, plus one (0 before the first late yield, which
+    /// has no on-time yields before it and so starts at 1).
     level: u32,
     /// On-time yields since the last late one.
     on_time: u32,
@@ -155,7 +157,7 @@ impl YieldGate {
             self.on_time = self.on_time.saturating_add(1);
             return;
         }
-        self.level = if self.level > 0 && self.on_time < PERSIST {
+        self.level = if self.on_time < PERSIST {
             (self.level + 1).min(MAX_LEVEL)
         } else {
             1
@@ -225,12 +227,11 @@ impl GateTrial {
         }
         if self.decided != Some(epoch) {
             self.decided = Some(epoch);
-            // Both windows seen in full in this epoch (a restarted agent may join mid-trial).
+            // Both windows seen in this epoch (a restarted agent may join mid-trial); their
+            // phases make pk < gk < tick.
             if let (Some((pe, pk, pt)), Some((ge, gk, gt))) = (self.plain_from, self.gated_from)
                 && pe == epoch
                 && ge == epoch
-                && gk > pk
-                && tick > gk
             {
                 let plain = gt.saturating_duration_since(pt).as_secs_f64() / (gk - pk) as f64;
                 let gated = now.saturating_duration_since(gt).as_secs_f64() / (tick - gk) as f64;
@@ -385,7 +386,8 @@ impl Waiter {
                     std::thread::yield_now();
                     now = Instant::now();
                     // Counted even when the message came meanwhile: its producer ran only
-                    // after the other task's slice.
+                    // after the other task's slice. (`before` was read before the last poll,
+                    // which the interval covers too: a few hundred ns against LATE_YIELD.)
                     self.gate
                         .observe(now.saturating_duration_since(before), now);
                     if let Some(v) = poll().map_err(WaitError::Source)? {
@@ -444,11 +446,14 @@ mod tests {
             spin: Duration::ZERO,
             yield_for: Duration::from_secs(5),
         };
-        for closed in [false, true] {
+        for (closed, obeyed) in [(false, true), (true, true), (true, false)] {
             let mut w = Waiter::new(strategy);
+            w.set_gated(obeyed);
             if closed {
                 w.gate.observe(LATE_YIELD, Instant::now());
             }
+            // Only a closed gate that is obeyed skips the yields.
+            let closed = closed && obeyed;
             let polls = Cell::new(0u32);
             let r = w.wait(
                 Instant::now() + Duration::from_secs(10),
