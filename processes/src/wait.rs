@@ -626,6 +626,22 @@ mod tests {
     }
 
     #[test]
+    fn an_item_found_while_spinning_counts_as_spin() {
+        // A spin budget far longer than 20 polls take: the item comes within it, whatever the
+        // machine's speed, and neither the yield nor the block phase is reached.
+        let hybrid = WaitStrategy::Hybrid {
+            spin: Duration::from_secs(10),
+            yield_for: Duration::ZERO,
+        };
+        for s in [WaitStrategy::Spin, hybrid] {
+            let (r, w) = run(s, 20);
+            assert_eq!(r.unwrap(), 7);
+            let c = w.counts();
+            assert_eq!((c.spin, c.yielded, c.blocked), (1, 0, 0), "{s:?}");
+        }
+    }
+
+    #[test]
     fn blocking_blocks_then_polls() {
         let (r, w) = run(WaitStrategy::Blocking, 3);
         assert_eq!(r.unwrap(), 7);
