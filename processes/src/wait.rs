@@ -187,11 +187,10 @@ const TRIAL_TICKS: u64 = 512;
 #[derive(Debug, Clone, Copy)]
 pub struct GateTrial {
     obey: bool,
-    /// The epoch (tick / TRIAL_EVERY), first tick and time of this trial's two windows.
-    plain_from: Option<(u64, u64, Instant)>,
-    gated_from: Option<(u64, u64, Instant)>,
-    /// The epoch whose trial has been decided.
-    decided: Option<u64>,
+    /// The first tick and time of the current trial's two windows, each as this process saw it
+    /// (a restarted agent may join mid-trial); both are taken when the trial is decided.
+    plain_from: Option<(u64, Instant)>,
+    gated_from: Option<(u64, Instant)>,
 }
 
 impl Default for GateTrial {
@@ -200,7 +199,6 @@ impl Default for GateTrial {
             obey: true,
             plain_from: None,
             gated_from: None,
-            decided: None,
         }
     }
 }
@@ -208,35 +206,24 @@ impl Default for GateTrial {
 impl GateTrial {
     /// Whether a wait for `tick`, starting at `now`, obeys the gate.
     pub fn obey(&mut self, tick: u64, now: Instant) -> bool {
-        let (epoch, phase) = (tick / TRIAL_EVERY, tick % TRIAL_EVERY);
-        let mark = |m: &mut Option<(u64, u64, Instant)>| {
-            if m.is_none_or(|(e, _, _)| e != epoch) {
-                *m = Some((epoch, tick, now));
-            }
-        };
+        let phase = tick % TRIAL_EVERY;
         if phase < TRIAL_AT {
             return self.obey;
         }
         if phase < TRIAL_AT + TRIAL_TICKS {
-            mark(&mut self.plain_from);
+            self.plain_from.get_or_insert((tick, now));
             return false;
         }
         if phase < TRIAL_AT + 2 * TRIAL_TICKS {
-            mark(&mut self.gated_from);
+            self.gated_from.get_or_insert((tick, now));
             return true;
         }
-        if self.decided != Some(epoch) {
-            self.decided = Some(epoch);
-            // Both windows seen in this epoch (a restarted agent may join mid-trial); their
-            // phases make pk < gk < tick.
-            if let (Some((pe, pk, pt)), Some((ge, gk, gt))) = (self.plain_from, self.gated_from)
-                && pe == epoch
-                && ge == epoch
-            {
-                let plain = gt.saturating_duration_since(pt).as_secs_f64() / (gk - pk) as f64;
-                let gated = now.saturating_duration_since(gt).as_secs_f64() / (tick - gk) as f64;
-                self.obey = gated <= plain;
-            }
+        // The first wait after the trial; a process that saw only one window keeps its way.
+        // The windows' phases make pk < gk < tick.
+        if let (Some((pk, pt)), Some((gk, gt))) = (self.plain_from.take(), self.gated_from.take()) {
+            let plain = gt.saturating_duration_since(pt).as_secs_f64() / (gk - pk) as f64;
+            let gated = now.saturating_duration_since(gt).as_secs_f64() / (tick - gk) as f64;
+            self.obey = gated <= plain;
         }
         self.obey
     }
