@@ -19,7 +19,7 @@ use crate::scenario::{Scenario, Start};
 const LONGEST_PLAUSIBLE_DELAY_S: f64 = 10.0;
 
 /// Everything implausible about `sc` that can be seen before it runs, one line each.
-pub(crate) fn before_run(sc: &Scenario) -> Vec<String> {
+pub fn before_run(sc: &Scenario) -> Vec<String> {
     let mut notes = Vec::new();
     for (i, v) in sc.vehicles.iter().enumerate() {
         let key = format!("vehicle[{i}] ({:?})", v.name);
@@ -431,7 +431,8 @@ mod tests {
     }
 
     fn limited() -> Scenario {
-        crate::lab::reproduce::limited_scenario().expect("paper-thrust-limited")
+        let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-thrust-limited.toml");
+        Scenario::load(std::path::Path::new(file)).expect("paper-thrust-limited")
     }
 
     #[test]

@@ -8,17 +8,17 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 /// The family name every figure asks plotters for.
-pub(crate) const FAMILY: &str = "sans-serif";
+pub const FAMILY: &str = "sans-serif";
 const FILE: &str = "DejaVuSans.ttf";
 static BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// The bundled font could not be used.
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("the bundled font {FILE}: {0}")]
-pub(crate) struct FontError(String);
+pub struct FontError(String);
 
 /// Register the bundled font once, and check that it lays out the symbols the figures use.
-pub(crate) fn ensure() -> Result<(), FontError> {
+pub fn ensure() -> Result<(), FontError> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 /// The machine, as `metrics.json` and every bench document report it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Hardware {
+pub struct Hardware {
     /// `model name` of /proc/cpuinfo (e.g. "Intel(R) Xeon(R) Processor").
     pub cpu: String,
     /// Online logical CPUs.
@@ -25,7 +25,7 @@ pub(crate) struct Hardware {
 impl Hardware {
     /// One line for a table's title: "2 × Intel(R) Xeon(R) Processor (Linux 6.18),
     /// virtualized (KVMKVMKVM)".
-    pub(crate) fn summary(&self) -> String {
+    pub fn summary(&self) -> String {
         format!(
             "{} × {} ({}), {}{}",
             self.cores,
@@ -45,7 +45,7 @@ impl Hardware {
 }
 
 /// Describe this machine. Never fails: unknown fields are "unknown" / None.
-pub(crate) fn detect() -> Hardware {
+pub fn detect() -> Hardware {
     let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     let cpu = cpuinfo
         .lines()

@@ -189,7 +189,7 @@ impl LiveControl {
 
 /// `shoal inject`: send the fault to the run and print the orchestrator's answer. Exit 0 if
 /// accepted, 2 if the run refused it as invalid, 3 if the run could not be reached.
-pub(crate) fn inject_main(run_id: &str, fault: &str) -> u8 {
+pub fn inject_main(run_id: &str, fault: &str) -> u8 {
     let text = match fault_text(fault) {
         Ok(t) => t,
         Err(e) => {
@@ -218,7 +218,7 @@ pub(crate) fn inject_main(run_id: &str, fault: &str) -> u8 {
 }
 
 /// `shoal ps`: the running simulations.
-pub(crate) fn ps_main(json: bool) -> u8 {
+pub fn ps_main(json: bool) -> u8 {
     let live: Vec<_> = registry::entries()
         .into_iter()
         .filter(registry::RunEntry::alive)

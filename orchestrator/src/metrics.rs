@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 pub(crate) use crate::hardware::Hardware;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct FollowerMetrics {
+pub struct FollowerMetrics {
     pub id: u32,
     pub name: String,
     pub kind: String,
@@ -38,7 +38,7 @@ pub(crate) struct FollowerMetrics {
 /// A channel a follower's slot on the leader's path needs more of than the vehicle's limit
 /// gives (`checks::feasibility`, before the run).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Shortfall {
+pub struct Shortfall {
     pub vehicle: u32,
     pub name: String,
     pub channel: String,
@@ -61,7 +61,7 @@ pub(crate) struct Shortfall {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct FaultMetrics {
+pub struct FaultMetrics {
     pub at_s: f64,
     pub until_s: Option<f64>,
     /// The vehicle id, for actuator and agent faults.
@@ -93,7 +93,7 @@ pub(crate) struct FaultMetrics {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Communication {
+pub struct Communication {
     pub follower_triggers: u64,
     pub leader_samples_sent: u64,
     pub deliveries: u64,
@@ -106,7 +106,7 @@ pub(crate) struct Communication {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Metrics {
+pub struct Metrics {
     pub schema: u32,
     /// Whether every tick ran and the final states were recorded.
     #[serde(default = "yes")]

@@ -64,7 +64,7 @@ fn initial_state(
 }
 
 /// The plan of a validated scenario.
-pub(crate) fn build(sc: &Scenario) -> RunPlan {
+pub fn build(sc: &Scenario) -> RunPlan {
     let dt = sc.dt_s;
     let path = sc.leader.trajectory.clone();
     let reference = LeaderReference::new(path.clone());

@@ -7,6 +7,9 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The git commit this build was made from (`git describe --always --dirty`, by build.rs).
+pub const BUILD_GIT: &str = env!("SHOAL_GIT");
+
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use shoal_agents::LeaderReference;
@@ -23,7 +26,7 @@ use crate::summary;
 
 /// Which engine runs the cores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub(crate) enum EngineKind {
+pub enum EngineKind {
     /// One process per vehicle over iceoryx2.
     Processes,
     /// Every core in this process: the reference and the fast path.
@@ -41,7 +44,7 @@ impl EngineKind {
 
 /// Everything `shoal run` was asked for, after parsing.
 #[derive(Debug, Clone)]
-pub(crate) struct RunRequest {
+pub struct RunRequest {
     pub scenario: Scenario,
     pub engine: EngineKind,
     pub pace: Pace,
@@ -65,7 +68,7 @@ pub(crate) struct RunRequest {
 
 /// How a run ended, mapped to the exit code by `main`.
 #[derive(Debug)]
-pub(crate) enum RunEnd {
+pub enum RunEnd {
     /// Every tick ran.
     Done(Box<Metrics>),
     /// It ended early – a signal (exit 130/143) or a failure (exit 3) – and the folder holds
@@ -81,7 +84,7 @@ pub(crate) enum RunEnd {
 }
 
 /// A unique, short run id: also the iceoryx2 prefix of the process engine.
-pub(crate) fn new_run_id() -> String {
+pub fn new_run_id() -> String {
     use std::hash::{BuildHasher, Hasher};
     let mut h = std::collections::hash_map::RandomState::new().build_hasher();
     h.write_u128(
@@ -95,7 +98,7 @@ pub(crate) fn new_run_id() -> String {
 
 /// A [`Stop`] that SIGINT and SIGTERM set: the first signal asks the run to stop (flush,
 /// clean up, exit 130/143).
-pub(crate) fn stop_on_signals() -> anyhow::Result<Stop> {
+pub fn stop_on_signals() -> anyhow::Result<Stop> {
     let stop = Stop::new();
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         let s = stop.clone();
@@ -108,7 +111,7 @@ pub(crate) fn stop_on_signals() -> anyhow::Result<Stop> {
 
 /// Create the run folder: `--out DIR` (new, or existing and empty; non-empty needs `--force`), or
 /// `runs/<scenario>-<run id>/`.
-pub(crate) fn prepare_dir(
+pub fn prepare_dir(
     out: Option<&Path>,
     force: bool,
     scenario: &str,
@@ -139,7 +142,7 @@ pub(crate) fn prepare_dir(
 }
 
 /// Run a prepared request. Prints the run id first; returns the metrics or the signal.
-pub(crate) fn execute(
+pub fn execute(
     req: &RunRequest,
     dir: &Path,
     run_id: &str,
@@ -334,7 +337,7 @@ pub(crate) fn fmt_time(t: f64, dt: f64) -> String {
 }
 
 /// What the recorder of a run needs to know before tick 0.
-pub(crate) fn recorder_setup(plan: &RunPlan) -> RecorderSetup {
+pub fn recorder_setup(plan: &RunPlan) -> RecorderSetup {
     RecorderSetup {
         dt: plan.dt,
         ticks: plan.ticks,
@@ -370,7 +373,7 @@ pub(crate) fn assemble_metrics(
         stopped: None,
         run_id: run_id.to_string(),
         shoal_version: env!("CARGO_PKG_VERSION").to_string(),
-        git: env!("SHOAL_GIT").to_string(),
+        git: BUILD_GIT.to_string(),
         hardware: crate::hardware::detect(),
         scenario: sc.name.clone(),
         engine: engine.name().to_string(),
@@ -396,7 +399,7 @@ pub(crate) fn assemble_metrics(
 }
 
 /// Run a scenario on the inline engine keeping only its metrics (no files): sweeps.
-pub(crate) fn metrics_only(sc: &Scenario, stop: &Stop) -> Result<Metrics, String> {
+pub fn metrics_only(sc: &Scenario, stop: &Stop) -> Result<Metrics, String> {
     let started = Instant::now();
     let plan = crate::plan::build(sc);
     let mut recorder = RecorderThread::spawn(Recorder::metrics_only(recorder_setup(&plan)))
@@ -471,7 +474,7 @@ impl Progress {
 }
 
 /// Print what the run found, beside the paper's Table 2 when the scenario is the paper's.
-pub(crate) fn print_summary(m: &Metrics, dir: &Path, before_run: usize) {
+pub fn print_summary(m: &Metrics, dir: &Path, before_run: usize) {
     out!("{}", summary::render(m));
     for n in m.notes.iter().skip(before_run) {
         out!("note: {n}");
@@ -480,7 +483,7 @@ pub(crate) fn print_summary(m: &Metrics, dir: &Path, before_run: usize) {
 }
 
 /// The figures and report.html of a finished run (a failure here does not fail the run).
-pub(crate) fn write_report(dir: &Path) {
+pub fn write_report(dir: &Path) {
     match crate::report::write_report(dir) {
         Ok(s) => out!("report: {}", s.html.display()),
         Err(e) => eprintln!("warning: the report was not written: {e}"),

@@ -7,7 +7,7 @@ use crate::metrics::Metrics;
 
 /// One column of the paper's Table 2.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct PaperColumn {
+pub struct PaperColumn {
     pub name: &'static str,
     pub rmse_m: f64,
     pub mae_m: f64,
@@ -32,7 +32,7 @@ const fn col(
 }
 
 /// The paper's Table 2, by follower name (its AUV 1–3 are Shoal's AUV 3–5).
-pub(crate) const PAPER_TABLE2: [PaperColumn; 5] = [
+pub const PAPER_TABLE2: [PaperColumn; 5] = [
     col("USV 1", 0.09, 0.07, 28, 28.5),
     col("USV 2", 0.14, 0.11, 33, 24.2),
     col("AUV 3", 0.12, 0.09, 30, 26.7),
@@ -40,9 +40,9 @@ pub(crate) const PAPER_TABLE2: [PaperColumn; 5] = [
     col("AUV 5", 0.12, 0.09, 29, 27.6),
 ];
 /// The paper's communication reduction against 10 Hz periodic broadcasting.
-pub(crate) const PAPER_REDUCTION: f64 = 0.996;
+pub const PAPER_REDUCTION: f64 = 0.996;
 /// The paper's fault peaks (USV 2 at 300 s, AUV 4 at 500 s), m.
-pub(crate) const PAPER_FAULT_PEAK_M: f64 = 0.19;
+pub const PAPER_FAULT_PEAK_M: f64 = 0.19;
 
 /// The window and duration the paper's Table 2 is over.
 pub(crate) const PAPER_WINDOW_S: [f64; 2] = [100.0, 800.0];

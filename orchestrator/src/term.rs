@@ -6,6 +6,7 @@ use std::fmt;
 use std::io::{ErrorKind, Write};
 
 /// `println!` for stdout that ends the program quietly once stdout is closed.
+#[macro_export]
 macro_rules! out {
     () => {
         $crate::term::write(format_args!(""), true)
@@ -16,16 +17,17 @@ macro_rules! out {
 }
 
 /// `print!` for stdout that ends the program quietly once stdout is closed.
+#[macro_export]
 macro_rules! out_nolf {
     ($($arg:tt)*) => {
         $crate::term::write(format_args!($($arg)*), false)
     };
 }
 
-pub(crate) use {out, out_nolf};
+pub use crate::{out, out_nolf};
 
 /// Write `args` (and a newline) to stdout and flush; a closed pipe exits with 141.
-pub(crate) fn write(args: fmt::Arguments<'_>, newline: bool) {
+pub fn write(args: fmt::Arguments<'_>, newline: bool) {
     let mut stdout = std::io::stdout().lock();
     let written = stdout
         .write_fmt(args)

@@ -24,18 +24,18 @@ use super::scene::{SCENE_TOPIC, SceneState, ShoalVehicleState, TF_TOPIC, pose_to
 use super::{Sink, TickView};
 
 /// Frames per second of wall time shown at most.
-pub(crate) const LIVE_HZ: f64 = 30.0;
+pub const LIVE_HZ: f64 = 30.0;
 
 /// Messages queued per client before the oldest are dropped (about 30 frames of a dozen
 /// vehicles: a second of a viewer's lag).
-pub(crate) const BACKLOG: usize = 1024;
+pub const BACKLOG: usize = 1024;
 
 /// The default address of `--live`: loopback only.
-pub(crate) const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 
 /// Why the live server could not start.
 #[derive(Debug, thiserror::Error)]
-pub(crate) enum LiveError {
+pub enum LiveError {
     #[error("live view: cannot start its runtime: {0}")]
     Runtime(#[source] std::io::Error),
     #[error("live view: cannot listen on {addr}: {err}")]
@@ -56,7 +56,7 @@ impl ServerListener for Subscribed {
 }
 
 /// The running server (kept on the orchestrator's main thread; the sink goes to the recorder).
-pub(crate) struct LiveServer {
+pub struct LiveServer {
     runtime: Option<tokio::runtime::Runtime>,
     handle: Option<WebSocketServerHandle>,
     addr: SocketAddr,
@@ -65,7 +65,7 @@ pub(crate) struct LiveServer {
 
 impl LiveServer {
     /// Listen on `addr` (port 0: any free port) and create the channels of `roster`.
-    pub(crate) fn start(addr: SocketAddr, roster: &Roster) -> Result<(Self, LiveSink), LiveError> {
+    pub fn start(addr: SocketAddr, roster: &Roster) -> Result<(Self, LiveSink), LiveError> {
         // One worker thread: the machine has two cores and the engine needs them.
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
@@ -98,12 +98,12 @@ impl LiveServer {
     }
 
     /// The address it listens on (the port chosen, for port 0).
-    pub(crate) fn addr(&self) -> SocketAddr {
+    pub fn addr(&self) -> SocketAddr {
         self.addr
     }
 
     /// Whether a viewer subscribed to a channel yet.
-    pub(crate) fn has_subscriber(&self) -> bool {
+    pub fn has_subscriber(&self) -> bool {
         self.subscribed.load(Ordering::Acquire)
     }
 
@@ -122,7 +122,7 @@ impl LiveServer {
     }
 
     /// Close every connection (giving the clients a second to take what is queued) and stop.
-    pub(crate) fn stop(mut self) {
+    pub fn stop(mut self) {
         if let (Some(handle), Some(rt)) = (self.handle.take(), self.runtime.as_ref()) {
             let shutdown = handle.stop();
             rt.block_on(async {
@@ -144,7 +144,7 @@ impl Drop for LiveServer {
 }
 
 /// The live frames, decimated to [`LIVE_HZ`] of wall time (see the module doc).
-pub(crate) struct LiveSink {
+pub struct LiveSink {
     /// The SDK context the channels and the server share: channels only hold a weak reference
     /// to it, so it must live as long as they do.
     _ctx: Arc<Context>,

@@ -12,7 +12,7 @@
 
 mod csv;
 mod digest;
-pub(crate) mod live;
+pub mod live;
 pub(crate) mod mcap;
 pub(crate) mod scene;
 mod tally;
@@ -36,7 +36,7 @@ use threaded::{Pool, Threaded, Worker};
 
 /// What the recorder needs to know about a run before tick 0.
 #[derive(Debug, Clone)]
-pub(crate) struct RecorderSetup {
+pub struct RecorderSetup {
     /// Tick length, s.
     pub dt: f64,
     /// K: ticks 0..K−1 carry commands, tick K only the final state.
@@ -86,7 +86,7 @@ pub(crate) trait Sink {
 }
 
 /// The recorder of one run (see the module doc).
-pub(crate) struct Recorder {
+pub struct Recorder {
     setup: RecorderSetup,
     vehicles: Vec<Member>,
     leader_period: u64,
@@ -128,7 +128,7 @@ fn true_error(kind: VehicleKind, state: &VehicleState, lead: &LeaderState, h: &[
 
 impl Recorder {
     /// A recorder writing `trajectory.csv`, `events.csv` and `trajectory.mcap` into `dir`.
-    pub(crate) fn create(dir: &Path, setup: RecorderSetup) -> io::Result<Self> {
+    pub fn create(dir: &Path, setup: RecorderSetup) -> io::Result<Self> {
         let csv = csv::Csv::create(dir, setup.record_every, setup.dt)?;
         let mcap = McapRecorder::create(&dir.join("trajectory.mcap"), &setup.roster, setup.dt)
             .map_err(io::Error::other)?;
@@ -161,12 +161,12 @@ impl Recorder {
     }
 
     /// Show the run live as well (`--live`).
-    pub(crate) fn set_live(&mut self, sink: live::LiveSink) {
+    pub fn set_live(&mut self, sink: live::LiveSink) {
         self.live = Some(sink);
     }
 
     /// Frames the live view showed (None without `--live`).
-    pub(crate) fn live_frames(&self) -> Option<u64> {
+    pub fn live_frames(&self) -> Option<u64> {
         self.live.as_ref().map(live::LiveSink::frames)
     }
 
@@ -368,7 +368,7 @@ impl Recorder {
     }
 
     /// The figures of every follower and fault, the communication block and the trace digest.
-    pub(crate) fn summarize(
+    pub fn summarize(
         &self,
         duration_s: f64,
     ) -> (
@@ -498,7 +498,7 @@ const BATCH_TICKS: usize = 128;
 /// buffers come back once recorded and carry a later tick: allocated on one thread and freed on
 /// the other, they cost the engine's thread a tenth of its time in glibc's allocator (perf,
 /// docs/decisions.md "Outputs").
-pub(crate) struct RecorderThread {
+pub struct RecorderThread {
     thread: Threaded<Recorder>,
     failure: Arc<Mutex<Option<String>>>,
     spare: Pool<TickBuffers>,
@@ -515,7 +515,7 @@ const SPARE_TICKS: usize = (QUEUE_BATCHES + 2) * BATCH_TICKS;
 
 impl RecorderThread {
     /// Start `recorder` on its thread.
-    pub(crate) fn spawn(mut recorder: Recorder) -> io::Result<Self> {
+    pub fn spawn(mut recorder: Recorder) -> io::Result<Self> {
         // A live view needs the ticks while they are fresh: a batch is handed over after at most
         // a few milliseconds even when it is not full (at `--pace realtime` 128 ticks are 1.28 s).
         let max_delay = recorder
@@ -574,14 +574,14 @@ impl RecorderThread {
 
     /// The final states at t_K; returns the recorder for the summary (check
     /// [`Recorder::failure`]: a file sink may have failed on the way).
-    pub(crate) fn finish(mut self, states: &[VehicleState]) -> io::Result<Recorder> {
+    pub fn finish(mut self, states: &[VehicleState]) -> io::Result<Recorder> {
         self.thread.push(RecorderInput::Finish(states.to_vec()))?;
         self.thread.finish()
     }
 
     /// Stop where the recording stands (a run that ended early): every queued tick recorded,
     /// every file closed; returns the recorder for the partial summary.
-    pub(crate) fn close(mut self) -> io::Result<Recorder> {
+    pub fn close(mut self) -> io::Result<Recorder> {
         self.thread.push(RecorderInput::Close)?;
         self.thread.finish()
     }

@@ -21,7 +21,7 @@ use figures::Ctx;
 
 /// Why a report could not be made. Each is one line naming the file and what is wrong.
 #[derive(Debug, thiserror::Error)]
-pub(crate) enum ReportError {
+pub enum ReportError {
     #[error("{}: not a run folder (no such directory)", path.display())]
     NotADir { path: PathBuf },
     #[error(
@@ -50,7 +50,7 @@ pub(crate) enum ReportError {
 
 /// What [`write_report`] wrote.
 #[derive(Debug, Clone)]
-pub(crate) struct ReportSummary {
+pub struct ReportSummary {
     pub html: PathBuf,
     /// Every PNG and SVG under `figures/`.
     pub figures: Vec<PathBuf>,
@@ -155,7 +155,7 @@ fn draw_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
 }
 
 /// Read the run folder `run_dir`, write `figures/` and `report.html` into it.
-pub(crate) fn write_report(run_dir: &Path) -> Result<ReportSummary, ReportError> {
+pub fn write_report(run_dir: &Path) -> Result<ReportSummary, ReportError> {
     crate::font::ensure()?;
     let run = RunData::load(run_dir)?;
     let mut ctx = Ctx::new(&run);

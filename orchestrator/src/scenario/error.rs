@@ -5,7 +5,7 @@ use std::fmt::Display;
 
 /// Why a scenario, a faults file or a command-line override was rejected.
 #[derive(Debug, thiserror::Error)]
-pub(crate) enum ScenarioError {
+pub enum ScenarioError {
     /// Something in a file: `FILE:LINE: KEY: what is wrong (got VALUE)`.
     #[error("{file}:{line}: {key}: {message}")]
     Invalid {

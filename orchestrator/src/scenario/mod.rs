@@ -29,7 +29,7 @@ use shoal_protocol::FaultSchedule;
 use shoal_protocol::time::tick_count;
 
 pub(crate) use error::ScenarioError;
-pub(crate) use types::*;
+pub use types::*;
 
 use raw::{RawFaultsFile, RawScenario};
 use source::{Seg, Source};
@@ -42,7 +42,7 @@ pub(crate) const PAPER_TOML: &str = include_str!("../../scenarios/paper.toml");
 impl Scenario {
     /// Parses and validates a scenario. `origin` names the text in errors (normally its path);
     /// its file stem is the default `name`.
-    pub(crate) fn from_toml_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
         let src = Source::parse(origin, text)?;
         if let Some(e) = src.first_non_finite() {
             return Err(e);
@@ -57,7 +57,7 @@ impl Scenario {
     }
 
     /// Reads and validates a scenario file.
-    pub(crate) fn load(path: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
+    pub fn load(path: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
         let path = path.as_ref();
         let origin = path.display().to_string();
         let text = read(path, &origin)?;
@@ -66,13 +66,13 @@ impl Scenario {
 
     /// The embedded paper scenario. It cannot fail unless `orchestrator/scenarios/paper.toml`
     /// was broken at build time, which a unit test rules out.
-    pub(crate) fn paper() -> Result<Scenario, ScenarioError> {
+    pub fn paper() -> Result<Scenario, ScenarioError> {
         Scenario::from_toml_str(PAPER_TOML, "paper.toml")
     }
 
     /// `scenario.resolved.toml`: every default written out; [`Scenario::from_toml_str`] on it
     /// gives back an equal scenario. Vehicles appear in id order, fault targets as ids.
-    pub(crate) fn to_resolved_toml(&self) -> String {
+    pub fn to_resolved_toml(&self) -> String {
         let header = format!(
             "# Resolved scenario {:?}: every default filled in.\n# `shoal run` on this file reproduces the run.\n\n",
             self.name
@@ -88,7 +88,7 @@ impl Scenario {
     /// Merges a `--faults FILE` (only `[[fault]]` entries) into the scenario, checked like the
     /// scenario's own faults and against them; errors name that file. On error the scenario is
     /// unchanged.
-    pub(crate) fn merge_faults_file(
+    pub fn merge_faults_file(
         &mut self,
         path: impl AsRef<Path>,
     ) -> Result<(), ScenarioError> {
@@ -145,7 +145,7 @@ impl Scenario {
     }
 
     /// `--seed N`. TOML integers are signed, so the resolved file can hold at most `i64::MAX`.
-    pub(crate) fn set_seed(&mut self, seed: u64) -> Result<(), ScenarioError> {
+    pub fn set_seed(&mut self, seed: u64) -> Result<(), ScenarioError> {
         if i64::try_from(seed).is_err() {
             return Err(ScenarioError::argument(
                 "--seed",
@@ -159,7 +159,7 @@ impl Scenario {
     /// `--duration S` (the README): the run ends at S; the metrics window is clipped to [0, S]
     /// (replaced by [0, S] if that leaves it empty); faults from S on never fire. Returns the
     /// notes to print about what changed. S must still be a positive multiple of dt.
-    pub(crate) fn clip_duration(&mut self, s: f64) -> Result<Vec<String>, ScenarioError> {
+    pub fn clip_duration(&mut self, s: f64) -> Result<Vec<String>, ScenarioError> {
         let dt = self.dt_s;
         if !(s.is_finite() && s > 0.0) {
             return Err(ScenarioError::argument(
@@ -220,7 +220,7 @@ impl Scenario {
     /// `--set KEY=VALUE` (sweeps): this scenario with one key replaced and everything checked
     /// again. KEY is a path as in error messages (`control.k`, `vehicle[2].spread_m`, where
     /// `vehicle[i]` is the vehicle with id i + 1); VALUE is a TOML value, or else a string.
-    pub(crate) fn with_set(&self, key: &str, value: &str) -> Result<Scenario, ScenarioError> {
+    pub fn with_set(&self, key: &str, value: &str) -> Result<Scenario, ScenarioError> {
         let option = format!("--set {key}={value}");
         let segs = parse_key(key).ok_or_else(|| {
             ScenarioError::argument(
@@ -248,17 +248,17 @@ impl Scenario {
     }
 
     /// What `shoal check` prints.
-    pub(crate) fn summary(&self) -> String {
+    pub fn summary(&self) -> String {
         summary::summary(self)
     }
 
     /// K = duration / dt; ticks k = 0..K−1 are simulated, states are known at t_0..t_K.
-    pub(crate) fn ticks(&self) -> u64 {
+    pub fn ticks(&self) -> u64 {
         tick_count(self.duration_s, self.dt_s)
     }
 
     /// The daftc vehicles (graph nodes besides the leader, the `followers` of metrics).
-    pub(crate) fn followers(&self) -> impl Iterator<Item = &Vehicle> {
+    pub fn followers(&self) -> impl Iterator<Item = &Vehicle> {
         self.vehicles.iter().filter(|v| v.is_daftc())
     }
 

@@ -6,14 +6,14 @@
 //! without `skip_serializing_if` (bincode's format is positional).
 
 use serde::{Deserialize, Serialize};
-pub(crate) use shoal_agents::LeaderPath;
+pub use shoal_agents::LeaderPath;
 use shoal_protocol::FaultAction;
-pub(crate) use shoal_protocol::VehicleKind;
+pub use shoal_protocol::VehicleKind;
 
 /// The whole run description. Built by [`Scenario::from_toml_str`](super::Scenario::from_toml_str)
 /// and friends; a value of this type has passed validation (unless a caller mutated it since).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Scenario {
+pub struct Scenario {
     pub name: String,
     /// At most `i64::MAX` (TOML integers are signed 64-bit, and the resolved file must hold it).
     pub seed: u64,
@@ -35,14 +35,14 @@ pub(crate) struct Scenario {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Metrics {
+pub struct Metrics {
     /// [start, end] in seconds, 0 ≤ start < end ≤ duration_s.
     pub window_s: [f64; 2],
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub(crate) struct Environment {
+pub struct Environment {
     /// Constant current, inertial NED velocity in m/s.
     pub current_ned_mps: [f64; 3],
 }
@@ -56,7 +56,7 @@ impl Default for Environment {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Leader {
+pub struct Leader {
     /// Broadcast period of the leader reference, a multiple of dt.
     pub period_s: f64,
     /// The leader's path (`[leader.trajectory]`).
@@ -76,8 +76,8 @@ macro_rules! overridable_table {
         $(#[$meta])*
         #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
         #[serde(deny_unknown_fields, default)]
-        pub(crate) struct $name {
-            $( $(#[$fmeta])* pub(crate) $field: $ty, )*
+        pub struct $name {
+            $( $(#[$fmeta])* pub $field: $ty, )*
         }
 
         impl Default for $name {
@@ -89,26 +89,26 @@ macro_rules! overridable_table {
         $(#[$ometa])*
         #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
         #[serde(deny_unknown_fields, default)]
-        pub(crate) struct $over {
-            $( pub(crate) $field: Option<$ty>, )*
+        pub struct $over {
+            $( pub $field: Option<$ty>, )*
         }
 
         impl $over {
             /// `base` with every key this override sets replaced.
-            pub(crate) fn apply(&self, base: &$name) -> $name {
+            pub fn apply(&self, base: &$name) -> $name {
                 $name {
                     $( $field: self.$field.clone().unwrap_or_else(|| base.$field.clone()), )*
                 }
             }
 
             /// The keys this override sets, in declaration order.
-            pub(crate) fn keys(&self) -> Vec<&'static str> {
+            pub fn keys(&self) -> Vec<&'static str> {
                 let mut keys = Vec::new();
                 $( if self.$field.is_some() { keys.push(stringify!($field)); } )*
                 keys
             }
 
-            pub(crate) fn is_empty(&self) -> bool {
+            pub fn is_empty(&self) -> bool {
                 self.keys().is_empty()
             }
         }
@@ -117,7 +117,7 @@ macro_rules! overridable_table {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum TriggerKind {
+pub enum TriggerKind {
     /// The paper's dynamic event-triggered mechanism (eq. 15–17).
     Dynamic,
     /// ‖ξ‖² ≥ threshold.
@@ -128,7 +128,7 @@ pub(crate) enum TriggerKind {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum Hold {
+pub enum Hold {
     Zoh,
     Predictive,
     Formation,
@@ -136,7 +136,7 @@ pub(crate) enum Hold {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum Reference {
+pub enum Reference {
     Leader,
     Consensus,
 }
@@ -144,7 +144,7 @@ pub(crate) enum Reference {
 /// How neighbours enter the consensus-mode error (docs/design.md §4.6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum Consensus {
+pub enum Consensus {
     /// Neighbours' poses moved with the own leader estimate; velocity from the leader estimate.
     DelayRobust,
     /// Neighbours' reconstructed poses and velocities as they are (before issue 13).
@@ -154,7 +154,7 @@ pub(crate) enum Consensus {
 /// How a follower with `tau_max` steers (docs/design.md §4.13).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum Crab {
+pub enum Crab {
     /// The integral line-of-sight crab angle.
     Ilos,
     /// Hold ψ₀ as a fully actuated vehicle would.
@@ -163,7 +163,7 @@ pub(crate) enum Crab {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum Feedforward {
+pub enum Feedforward {
     Nominal,
     None,
 }
@@ -218,7 +218,7 @@ overridable_table! {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Topology {
+pub struct Topology {
     pub p_link: f64,
     /// A multiple of dt (default: dt).
     pub switch_period_s: f64,
@@ -230,7 +230,7 @@ pub(crate) struct Topology {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub(crate) struct Delay {
+pub struct Delay {
     /// [lo, hi] seconds, USV–USV links (the leader is a USV).
     pub radio_s: [f64; 2],
     /// [lo, hi] seconds, any link with an AUV at either end.
@@ -251,7 +251,7 @@ impl Default for Delay {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub(crate) struct Output {
+pub struct Output {
     /// Record one trajectory row per vehicle every this many ticks (≥ 1).
     pub record_every: u64,
 }
@@ -263,7 +263,7 @@ impl Default for Output {
 }
 
 /// The actuator channels of a kind, in native τ order.
-pub(crate) fn actuators(kind: VehicleKind) -> &'static [Actuator] {
+pub fn actuators(kind: VehicleKind) -> &'static [Actuator] {
     match kind {
         VehicleKind::Usv => &[Actuator::Surge, Actuator::Sway, Actuator::Yaw],
         VehicleKind::Auv => &Actuator::ALL,
@@ -272,13 +272,13 @@ pub(crate) fn actuators(kind: VehicleKind) -> &'static [Actuator] {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum Model {
+pub enum Model {
     Otter,
     Remus100,
 }
 
 impl Model {
-    pub(crate) fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             Model::Otter => "otter",
             Model::Remus100 => "remus100",
@@ -286,7 +286,7 @@ impl Model {
     }
 
     /// The only model `kind` accepts.
-    pub(crate) fn of(kind: VehicleKind) -> Self {
+    pub fn of(kind: VehicleKind) -> Self {
         match kind {
             VehicleKind::Usv => Model::Otter,
             VehicleKind::Auv => Model::Remus100,
@@ -296,7 +296,7 @@ impl Model {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum ControllerKind {
+pub enum ControllerKind {
     /// The adaptive fault-tolerant formation controller; the vehicle is a graph node.
     Daftc,
     /// τ from `tau_schedule`; no trigger, not in the graph, not in `followers` metrics.
@@ -304,7 +304,7 @@ pub(crate) enum ControllerKind {
 }
 
 impl ControllerKind {
-    pub(crate) fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             ControllerKind::Daftc => "daftc",
             ControllerKind::OpenLoop => "open_loop",
@@ -314,7 +314,7 @@ impl ControllerKind {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum SpreadAround {
+pub enum SpreadAround {
     /// Centred on η₀(0) + h_i.
     Slot,
     /// Centred on η₀(0).
@@ -324,7 +324,7 @@ pub(crate) enum SpreadAround {
 /// An actuator channel by its TOML name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum Actuator {
+pub enum Actuator {
     Surge,
     Sway,
     Heave,
@@ -335,7 +335,7 @@ pub(crate) enum Actuator {
 
 impl Actuator {
     /// In AUV native order.
-    pub(crate) const ALL: [Actuator; 6] = [
+    pub const ALL: [Actuator; 6] = [
         Actuator::Surge,
         Actuator::Sway,
         Actuator::Heave,
@@ -344,7 +344,7 @@ impl Actuator {
         Actuator::Yaw,
     ];
 
-    pub(crate) fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             Actuator::Surge => "surge",
             Actuator::Sway => "sway",
@@ -357,26 +357,26 @@ impl Actuator {
 
     /// Index into the vehicle's native τ layout (usv: surge 0, sway 1, yaw 2; auv: 0..5 in
     /// `ALL` order); `None` if the vehicle has no such channel.
-    pub(crate) fn native_index(self, kind: VehicleKind) -> Option<usize> {
+    pub fn native_index(self, kind: VehicleKind) -> Option<usize> {
         actuators(kind).iter().position(|&c| c == self)
     }
 
     /// Inverse of [`Actuator::native_index`].
-    pub(crate) fn from_native(kind: VehicleKind, index: usize) -> Option<Actuator> {
+    pub fn from_native(kind: VehicleKind, index: usize) -> Option<Actuator> {
         actuators(kind).get(index).copied()
     }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub(crate) enum LinkClass {
+pub enum LinkClass {
     Radio,
     Acoustic,
 }
 
 /// How a follower's state at t = 0 is chosen (docs/design.md §4.5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) enum Start {
+pub enum Start {
     /// Uniform in a cube of half-width `spread_m` around the slot (or the leader).
     Spread { spread_m: f64, around: SpreadAround },
     /// Exact absolute native pose η and body velocity ν (one entry per DOF).
@@ -386,7 +386,7 @@ pub(crate) enum Start {
 /// One entry of an open-loop vehicle's command schedule.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub(crate) struct TauStep {
+pub struct TauStep {
     /// Takes effect at the first tick with t_k ≥ at_s.
     pub at_s: f64,
     /// Native generalized force, one entry per DOF.
@@ -394,7 +394,7 @@ pub(crate) struct TauStep {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Vehicle {
+pub struct Vehicle {
     pub id: u32,
     pub name: String,
     pub kind: VehicleKind,
@@ -421,14 +421,14 @@ pub(crate) struct Vehicle {
 }
 
 impl Vehicle {
-    pub(crate) fn is_daftc(&self) -> bool {
+    pub fn is_daftc(&self) -> bool {
         self.controller == ControllerKind::Daftc
     }
 }
 
 /// One scripted fault. `action` holds the resolved target id and native channel index.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Fault {
+pub struct Fault {
     pub at_s: f64,
     pub until_s: Option<f64>,
     pub action: FaultAction,

@@ -4,7 +4,8 @@
 //! through the engines and read what they record; nothing in the product modules depends on
 //! them.
 
-pub(crate) mod bench;
-pub(crate) mod reproduce;
-pub(crate) mod shard;
-pub(crate) mod sweep;
+pub mod bench;
+pub mod cli;
+pub mod reproduce;
+pub mod shard;
+pub mod sweep;

@@ -57,9 +57,9 @@ use shoal_processes::{Pace, ProcessError, ProcessOptions};
 use shoal_protocol::VehicleState;
 
 use super::{BenchDoc, Check, Percentiles, affinity, goals, median, ns_histogram, swarm};
-use crate::metrics::Communication;
-use crate::record::{Recorder, RecorderThread};
-use crate::scenario::Scenario;
+use shoal_orchestrator::metrics::Communication;
+use shoal_orchestrator::record::{Recorder, RecorderThread};
+use shoal_orchestrator::scenario::Scenario;
 use shoal_engine::{Interrupted, Stop};
 
 /// The spin and yield budgets (µs) of the lockstep's waits at full pace.
@@ -586,7 +586,7 @@ impl Drop for TempRuns {
 
 /// The recorder of a run, set up exactly as `shoal run` sets it up.
 pub(crate) fn recorder_for(plan: &RunPlan, dir: &Path) -> Result<RecorderThread> {
-    let recorder = Recorder::create(dir, crate::run::recorder_setup(plan))
+    let recorder = Recorder::create(dir, shoal_orchestrator::run::recorder_setup(plan))
         .with_context(|| format!("{}: creating the recording", dir.display()))?;
     RecorderThread::spawn(recorder).context("starting the recorder")
 }
@@ -811,7 +811,7 @@ pub(crate) struct ProcessRun {
 pub(crate) fn process_once(plan: &RunPlan, tmp: &mut TempRuns, stop: &Stop) -> Result<ProcessRun> {
     process_once_as(
         plan,
-        crate::run::new_run_id(),
+        shoal_orchestrator::run::new_run_id(),
         Default::default(),
         None,
         tmp,
@@ -960,7 +960,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
     let mut results = Vec::new();
     let mut notes = Vec::new();
     for (ci, case) in cases.iter().enumerate() {
-        let plan = crate::plan::build(&case.scenario);
+        let plan = shoal_orchestrator::plan::build(&case.scenario);
         let agents = plan.agents.len();
         let mut inline_tps = Vec::new();
         let mut timed_tps = Vec::new();
@@ -1214,7 +1214,7 @@ fn loaded_phase(
         described.join(", ")
     );
     for (ci, case) in cases.iter().enumerate() {
-        let plan = crate::plan::build(&case.scenario);
+        let plan = shoal_orchestrator::plan::build(&case.scenario);
         let mut inline_runs = LoadedRuns::default();
         let mut proc_runs = LoadedRuns::default();
         for _ in 0..repeats {
@@ -1618,7 +1618,7 @@ mod tests {
     fn the_timed_inline_loop_reproduces_the_inline_engine() {
         let mut sc = swarm::generated(3);
         sc.clip_duration(3.0).expect("clip");
-        let plan = crate::plan::build(&sc);
+        let plan = shoal_orchestrator::plan::build(&sc);
         let mut tmp = TempRuns::new("lockstep-test").expect("tmp");
         let real = inline_once(&plan, &mut tmp, &Stop::new()).expect("inline");
         let mut pool = TickPool::new();

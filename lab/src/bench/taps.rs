@@ -35,7 +35,7 @@ use shoal_processes::tap::{self, TapMode, TapReport};
 
 use super::lockstep::{TempRuns, leftover_shm, process_once_as};
 use super::{BenchDoc, Check, attached_checks, median, write_footer};
-use crate::scenario::Scenario;
+use shoal_orchestrator::scenario::Scenario;
 
 /// Options of `shoal bench taps`.
 #[derive(Debug, Clone, Default)]
@@ -133,7 +133,7 @@ fn run_once(
     tmp: &mut TempRuns,
     stop: &Stop,
 ) -> Result<Once> {
-    let run_id = crate::run::new_run_id();
+    let run_id = shoal_orchestrator::run::new_run_id();
     let done = Arc::new(AtomicBool::new(false));
     let taps = if row == Row::Taps {
         vec![
@@ -340,7 +340,7 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
     if opts.quick {
         sc.clip_duration(100.0).map_err(|e| anyhow!("{e}"))?;
     }
-    let plan = crate::plan::build(&sc);
+    let plan = shoal_orchestrator::plan::build(&sc);
     let mut tmp = TempRuns::new("taps")?;
     let mut notes = Vec::new();
     let python = match &opts.python_agent {

@@ -30,9 +30,9 @@ use tungstenite::{Message, WebSocket};
 
 use super::lockstep::{TempRuns, leftover_shm};
 use super::{BenchDoc, Check, attached_checks, median, write_footer};
-use crate::record::live::LiveServer;
-use crate::record::{Recorder, RecorderThread};
-use crate::scenario::Scenario;
+use shoal_orchestrator::record::live::LiveServer;
+use shoal_orchestrator::record::{Recorder, RecorderThread};
+use shoal_orchestrator::scenario::Scenario;
 
 /// Options of `shoal bench live`.
 #[derive(Debug, Clone, Default)]
@@ -198,12 +198,12 @@ fn run_once(
     tmp: &mut TempRuns,
     stop: &Stop,
 ) -> Result<Once> {
-    let run_id = crate::run::new_run_id();
+    let run_id = shoal_orchestrator::run::new_run_id();
     let dir = tmp.dir(&format!(
         "{engine}-{}-{run_id}",
         if stalled { "stalled" } else { "none" }
     ))?;
-    let setup = crate::run::recorder_setup(plan);
+    let setup = shoal_orchestrator::run::recorder_setup(plan);
     let live = if stalled {
         let addr: SocketAddr = ([127, 0, 0, 1], 0).into();
         Some(LiveServer::start(addr, &setup.roster)?)
@@ -309,7 +309,7 @@ pub(crate) fn run_until(opts: &LiveOpts, stop: &Stop) -> Result<LiveReport> {
     if opts.quick {
         sc.clip_duration(100.0).map_err(|e| anyhow!("{e}"))?;
     }
-    let plan = crate::plan::build(&sc);
+    let plan = shoal_orchestrator::plan::build(&sc);
     let engines: &[&str] = if opts.quick {
         &["inline"]
     } else {
@@ -374,8 +374,8 @@ pub(crate) fn run_until(opts: &LiveOpts, stop: &Stop) -> Result<LiveReport> {
         scenario: plan.name.clone(),
         ticks: plan.ticks,
         dt_s: plan.dt,
-        live_hz: crate::record::live::LIVE_HZ,
-        backlog: crate::record::live::BACKLOG,
+        live_hz: shoal_orchestrator::record::live::LIVE_HZ,
+        backlog: shoal_orchestrator::record::live::BACKLOG,
         viewer_rcvbuf: VIEWER_RCVBUF,
         method: "paper scenario at --pace max; per engine, runs alternate without a live view \
                  and with a viewer that subscribed to every channel and never reads; ticks/s = \

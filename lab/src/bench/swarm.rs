@@ -10,7 +10,7 @@
 //! behind it. So every follower has at most three out-links (about 3·N links in all, against
 //! N² fully connected) and the leader reaches everyone within ⌈m/4⌉ + rows hops.
 
-use crate::scenario::Scenario;
+use shoal_orchestrator::scenario::Scenario;
 
 /// Slots per grid row.
 pub(crate) const ROW: usize = 10;
@@ -186,7 +186,7 @@ mod tests {
             let auvs = sc.vehicles.iter().filter(|v| v.id % 2 == 0).count();
             assert_eq!(auvs, n / 2);
             // The channel core accepts the graph (spanning from the leader: Assumption 1).
-            let plan = crate::plan::build(&sc);
+            let plan = shoal_orchestrator::plan::build(&sc);
             shoal_channel::ChannelCore::new(plan.channel.clone()).expect("valid channel");
             let edges = sparse_edges(n);
             assert!(edges.len() <= 3 * n + 3, "{n}: {} edges", edges.len());

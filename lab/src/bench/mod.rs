@@ -19,7 +19,7 @@ pub(crate) mod taps;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-pub(crate) use crate::hardware::Hardware;
+pub(crate) use shoal_orchestrator::hardware::Hardware;
 
 /// The JSON document of one `shoal bench <name> --json` run.
 #[derive(Debug, Clone, Serialize)]
@@ -41,7 +41,7 @@ impl<R: Serialize, S: Serialize> BenchDoc<R, S> {
     pub(crate) fn new(bench: &str, settings: S, results: Vec<R>) -> Self {
         BenchDoc {
             bench: bench.to_string(),
-            hardware: crate::hardware::detect(),
+            hardware: shoal_orchestrator::hardware::detect(),
             settings,
             results,
             checks: Vec::new(),

@@ -9,10 +9,10 @@
 
 use std::fmt::Write as _;
 
-use crate::lab::sweep::{self, Axis, Setting, SweepRun, mean_sd, pm, worst_rmse};
-use crate::metrics::{FaultMetrics, Metrics};
-use crate::scenario::Scenario;
-use crate::summary::{PAPER_FAULT_PEAK_M, PAPER_REDUCTION, PAPER_TABLE2};
+use crate::sweep::{self, Axis, Setting, SweepRun, mean_sd, pm, worst_rmse};
+use shoal_orchestrator::metrics::{FaultMetrics, Metrics};
+use shoal_orchestrator::scenario::Scenario;
+use shoal_orchestrator::summary::{PAPER_FAULT_PEAK_M, PAPER_REDUCTION, PAPER_TABLE2};
 use shoal_engine::Stop;
 
 /// The RMSE bound of the paper's claim (and of the DETM sweep's search).
@@ -92,7 +92,7 @@ pub(crate) const SPARSE_SCENARIO: &str = "scenarios/swarm8-consensus-circle.toml
 
 pub(crate) fn sparse_scenario() -> Result<Scenario, String> {
     Scenario::from_toml_str(
-        include_str!("../../../scenarios/swarm8-consensus-circle.toml"),
+        include_str!("../../scenarios/swarm8-consensus-circle.toml"),
         SPARSE_SCENARIO,
     )
     .map_err(|e| e.to_string())
@@ -115,7 +115,7 @@ pub(crate) const LIMITED_SCENARIO: &str = "scenarios/paper-thrust-limited.toml";
 
 pub(crate) fn limited_scenario() -> Result<Scenario, String> {
     Scenario::from_toml_str(
-        include_str!("../../../scenarios/paper-thrust-limited.toml"),
+        include_str!("../../scenarios/paper-thrust-limited.toml"),
         LIMITED_SCENARIO,
     )
     .map_err(|e| e.to_string())
@@ -295,7 +295,7 @@ pub(crate) fn render(r: &StudyResults, command: &str) -> String {
     }
     let _ = writeln!(s, "\n|---|---|---|---|---|---|---|");
     let by_follower =
-        |i: usize, f: &dyn Fn(&crate::metrics::FollowerMetrics) -> Option<f64>| -> Vec<f64> {
+        |i: usize, f: &dyn Fn(&shoal_orchestrator::metrics::FollowerMetrics) -> Option<f64>| -> Vec<f64> {
             paper
                 .iter()
                 .filter_map(|m| m.followers.get(i).and_then(f))
@@ -554,7 +554,7 @@ fn limited_section(s: &mut String, r: &StudyResults) {
         let _ = write!(s, "---|");
     }
     s.push('\n');
-    let follower_col = |i: usize, f: &dyn Fn(&crate::metrics::FollowerMetrics) -> Option<f64>| {
+    let follower_col = |i: usize, f: &dyn Fn(&shoal_orchestrator::metrics::FollowerMetrics) -> Option<f64>| {
         col(&ms, |m| m.followers.get(i).and_then(f))
     };
     type Cell<'a> = &'a dyn Fn(usize) -> String;
@@ -571,7 +571,7 @@ fn limited_section(s: &mut String, r: &StudyResults) {
         (
             "largest \\|b̂\\| / tau_max over the run, worst channel",
             &|i| {
-                let ratio = |f: &crate::metrics::FollowerMetrics| {
+                let ratio = |f: &shoal_orchestrator::metrics::FollowerMetrics| {
                     let limit = sc
                         .vehicles
                         .iter()

@@ -29,10 +29,10 @@ use super::lockstep::LockstepReport;
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error + Send + Sync>>;
 
-const FONT: &str = crate::font::FAMILY;
+const FONT: &str = shoal_orchestrator::font::FAMILY;
 
 fn ensure_font() -> Result<()> {
-    crate::font::ensure().map_err(|e| anyhow!(e))
+    shoal_orchestrator::font::ensure().map_err(|e| anyhow!(e))
 }
 
 fn font(px: u32) -> TextStyle<'static> {

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::lab::sweep::{Grid, Job, MAX_SHARDS, Shard, SweepRun, setting_label};
+use crate::sweep::{Grid, Job, MAX_SHARDS, Shard, SweepRun, setting_label};
 
 /// A shard folder's record of its runs.
 pub(crate) const FILE: &str = "shard.json";
@@ -43,7 +43,7 @@ impl ShardFile {
         ShardFile {
             format: FORMAT.into(),
             shoal_version: env!("CARGO_PKG_VERSION").into(),
-            shoal_git: env!("SHOAL_GIT").into(),
+            shoal_git: shoal_orchestrator::run::BUILD_GIT.into(),
             grid,
             fingerprint,
             shard,
@@ -269,7 +269,7 @@ pub(crate) fn merge(shards: &[(PathBuf, ShardFile)]) -> Result<(Grid, Vec<SweepR
         return Err(ShardError::NoShards);
     };
     let shown = |p: &Path| p.display().to_string();
-    let ours = format!("{} (git {})", env!("CARGO_PKG_VERSION"), env!("SHOAL_GIT"));
+    let ours = format!("{} (git {})", env!("CARGO_PKG_VERSION"), shoal_orchestrator::run::BUILD_GIT);
     let layout = first.grid.layout().map_err(|reason| ShardError::Corrupt {
         dir: shown(ref_dir),
         reason,
@@ -374,9 +374,9 @@ pub(crate) fn merge(shards: &[(PathBuf, ShardFile)]) -> Result<(Grid, Vec<SweepR
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lab::sweep::{self, parse_seeds, parse_set, plan, settings};
-    use crate::metrics::Metrics;
-    use crate::scenario::Scenario;
+    use crate::sweep::{self, parse_seeds, parse_set, plan, settings};
+    use shoal_orchestrator::metrics::Metrics;
+    use shoal_orchestrator::scenario::Scenario;
     use shoal_engine::Stop;
 
     /// The grid `paper --seeds 1..3 --set trigger.hold=zoh,formation --duration 2`, with `runs`

@@ -266,7 +266,7 @@ fn swarm_plan(graph: Graph, trigger: Trigger, ticks: u64) -> Result<RunPlan> {
         trigger,
         duration_s: ticks as f64 * 0.01,
     });
-    let plan = crate::plan::build(&sc);
+    let plan = shoal_orchestrator::plan::build(&sc);
     if plan.ticks != ticks {
         return Err(anyhow!(
             "{}: {} ticks, expected {ticks}",
