@@ -22,7 +22,7 @@ use shoal_protocol::{AgentTelemetry, Delivery, Dof6, StateSample, VehicleState};
 pub use controller::{ControlGains, Feedforward};
 pub use follower::{ConsensusForm, CrabMode, FollowerConfig, ReferenceMode};
 pub use reference::{LeaderPath, LeaderReference, LeaderState};
-pub use spec::{AgentSpec, JoinSpecError};
+pub use spec::AgentSpec;
 pub use trigger::TriggerRule;
 
 use follower::Follower;

@@ -70,7 +70,7 @@ enum Command {
         live: Option<String>,
         /// Outside readers (taps, docs/protocol.md) each of states, records, channel-events and
         /// deliveries admits (process engine), at most 64.
-        #[arg(long, value_name = "N", default_value_t = shoal_processes::ipc::DEFAULT_TAPS)]
+        #[arg(long, value_name = "N", default_value_t = shoal_transport::ipc::DEFAULT_TAPS)]
         taps: usize,
         /// With --live: start the run only once a viewer subscribed to a topic.
         #[arg(long, requires = "live")]
@@ -270,10 +270,10 @@ fn main() -> ExitCode {
                 Ok(p) => p,
                 Err(e) => return invalid(e),
             };
-            if taps > shoal_processes::ipc::MAX_TAPS {
+            if taps > shoal_transport::ipc::MAX_TAPS {
                 return invalid(format!(
                     "--taps {taps}: at most {} outside readers",
-                    shoal_processes::ipc::MAX_TAPS
+                    shoal_transport::ipc::MAX_TAPS
                 ));
             }
             let live = match live.as_deref().map(str::parse::<std::net::SocketAddr>) {

@@ -10,10 +10,10 @@
 use std::fmt::Write as _;
 
 use crate::sweep::{self, Axis, Setting, SweepRun, mean_sd, pm, worst_rmse};
+use shoal_engine::Stop;
 use shoal_orchestrator::metrics::{FaultMetrics, Metrics};
 use shoal_orchestrator::scenario::Scenario;
 use shoal_orchestrator::summary::{PAPER_FAULT_PEAK_M, PAPER_REDUCTION, PAPER_TABLE2};
-use shoal_engine::Stop;
 
 /// The RMSE bound of the paper's claim (and of the DETM sweep's search).
 pub(crate) const RMSE_BOUND_M: f64 = 0.15;
@@ -294,13 +294,14 @@ pub(crate) fn render(r: &StudyResults, command: &str) -> String {
         let _ = write!(s, " {} |", p.name);
     }
     let _ = writeln!(s, "\n|---|---|---|---|---|---|---|");
-    let by_follower =
-        |i: usize, f: &dyn Fn(&shoal_orchestrator::metrics::FollowerMetrics) -> Option<f64>| -> Vec<f64> {
-            paper
-                .iter()
-                .filter_map(|m| m.followers.get(i).and_then(f))
-                .collect()
-        };
+    let by_follower = |i: usize,
+                       f: &dyn Fn(&shoal_orchestrator::metrics::FollowerMetrics) -> Option<f64>|
+     -> Vec<f64> {
+        paper
+            .iter()
+            .filter_map(|m| m.followers.get(i).and_then(f))
+            .collect()
+    };
     type Row<'a> = (
         &'a str,
         &'a dyn Fn(usize) -> String,
@@ -554,9 +555,10 @@ fn limited_section(s: &mut String, r: &StudyResults) {
         let _ = write!(s, "---|");
     }
     s.push('\n');
-    let follower_col = |i: usize, f: &dyn Fn(&shoal_orchestrator::metrics::FollowerMetrics) -> Option<f64>| {
-        col(&ms, |m| m.followers.get(i).and_then(f))
-    };
+    let follower_col = |i: usize,
+                        f: &dyn Fn(
+        &shoal_orchestrator::metrics::FollowerMetrics,
+    ) -> Option<f64>| { col(&ms, |m| m.followers.get(i).and_then(f)) };
     type Cell<'a> = &'a dyn Fn(usize) -> String;
     let rows: [(&str, Cell); 5] = [
         ("RMSE over [100, 800] s (m)", &|i| {

@@ -431,7 +431,10 @@ mod tests {
     }
 
     fn limited() -> Scenario {
-        let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-thrust-limited.toml");
+        let file = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/paper-thrust-limited.toml"
+        );
         Scenario::load(std::path::Path::new(file)).expect("paper-thrust-limited")
     }
 

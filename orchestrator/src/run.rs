@@ -142,12 +142,7 @@ pub fn prepare_dir(
 }
 
 /// Run a prepared request. Prints the run id first; returns the metrics or the signal.
-pub fn execute(
-    req: &RunRequest,
-    dir: &Path,
-    run_id: &str,
-    stop: &Stop,
-) -> anyhow::Result<RunEnd> {
+pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyhow::Result<RunEnd> {
     let started = Instant::now();
     let sc = &req.scenario;
     fs::write(dir.join("scenario.resolved.toml"), sc.to_resolved_toml())

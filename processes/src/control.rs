@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use shoal_engine::RunPlan;
 
-use crate::wait::WaitStrategy;
+use shoal_transport::wait::WaitStrategy;
 
 const MAGIC: &[u8; 8] = b"SHOALRUN";
 /// Largest start-up message accepted (a 100-follower plan is well under 1 MiB).

@@ -3,6 +3,7 @@
 //! joins this way – the orchestrator's own children and agents started by hand or written in
 //! another language alike – so the reply is all an agent is built from.
 
+use crate::agent_wire::{JoinCodec, PathWire};
 use std::time::{Duration, Instant};
 
 use iceoryx2::active_request::ActiveRequest;
@@ -12,10 +13,11 @@ use iceoryx2::port::server::Server;
 use iceoryx2::prelude::{Node, PortFactory};
 use shoal_agents::AgentSpec;
 use shoal_engine::RunPlan;
-use shoal_protocol::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
-use shoal_protocol::{PROTOCOL_VERSION, VehicleState, names};
+use shoal_protocol::{PROTOCOL_VERSION, VehicleState};
+use shoal_transport::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
+use shoal_transport::names;
 
-use crate::ipc::{IpcError, Svc, service_name};
+use shoal_transport::ipc::{IpcError, Svc, service_name};
 
 /// Who may take a vehicle's seat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -89,7 +91,7 @@ pub(crate) fn reply_for(
         plan.roster.get(id).map_or("?", |m| m.name.as_str()),
         r.stop_tick
     );
-    r.message_len = shoal_protocol::lockstep::put_text(&mut r.message, &welcome);
+    r.message_len = shoal_transport::lockstep::put_text(&mut r.message, &welcome);
     Ok(r)
 }
 
@@ -174,7 +176,7 @@ pub(crate) struct JoinDesk {
 
 impl JoinDesk {
     pub(crate) fn open(
-        services: &crate::ipc::RunServices,
+        services: &shoal_transport::ipc::RunServices,
         tick_timeout: Duration,
     ) -> Result<Self, IpcError> {
         let server = services

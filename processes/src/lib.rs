@@ -11,10 +11,10 @@
 
 pub mod access;
 pub mod affinity;
+pub mod agent_wire;
 pub mod capacity;
 mod children;
 pub mod control;
-pub mod ipc;
 pub mod join;
 pub mod live;
 pub mod registry;
@@ -23,7 +23,6 @@ pub mod remote;
 pub mod roles;
 mod supervisor;
 pub mod tap;
-pub mod wait;
 
 #[cfg(test)]
 mod tests;

@@ -4,13 +4,13 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::ServiceName;
-use shoal_protocol::lockstep::{
+use shoal_transport::lockstep::{
     INJECT_REPLY_BYTES, INJECT_TEXT_BYTES, InjectReply, InjectRequest, get_text, put_text,
 };
-use shoal_protocol::names;
+use shoal_transport::names;
 
-use crate::ipc;
 use crate::registry;
+use shoal_transport::ipc;
 
 /// A reply for the injector.
 pub(crate) fn reply(accepted: bool, tick: u64, message: &str) -> InjectReply {

@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
+pub use shoal_transport::ipc::{iox_prefix, iox_root, remove_iox_files};
 
 /// What `shoal ps` shows about a run, rewritten by its orchestrator as it goes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,17 +60,6 @@ pub(crate) fn registry_dir() -> PathBuf {
 
 fn entry_path(run_id: &str) -> PathBuf {
     registry_dir().join(format!("{run_id}.json"))
-}
-
-/// The iceoryx2 file prefix of a run (every shm object and socket starts with it).
-pub fn iox_prefix(run_id: &str) -> String {
-    format!("shoal_{run_id}_")
-}
-
-/// The iceoryx2 root folder of a run (node and service folders, event sockets). On tmpfs:
-/// many nodes starting at once are slow on disk (iceoryx2 FAQ).
-pub fn iox_root(run_id: &str) -> PathBuf {
-    PathBuf::from(format!("/dev/shm/shoal_{run_id}_root"))
 }
 
 /// Start time of a process from `/proc/<pid>/stat` (field 22), if it is alive.
@@ -134,32 +124,6 @@ pub fn entries() -> Vec<RunEntry> {
         .collect();
     out.sort_by(|a, b| a.started_unix_s.total_cmp(&b.started_unix_s));
     out
-}
-
-/// Remove every iceoryx2 file of a run: its shm objects and its root folder.
-pub(crate) fn remove_iox_files(run_id: &str) -> usize {
-    let prefix = iox_prefix(run_id);
-    let mut removed = 0;
-    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
-        for e in dir.filter_map(|e| e.ok()) {
-            let name = e.file_name();
-            let Some(name) = name.to_str() else { continue };
-            if name.starts_with(&prefix) {
-                let p = e.path();
-                let ok = if p.is_dir() {
-                    std::fs::remove_dir_all(&p).is_ok()
-                } else {
-                    std::fs::remove_file(&p).is_ok()
-                };
-                removed += ok as usize;
-            }
-        }
-    }
-    let root = iox_root(run_id);
-    if root.exists() && std::fs::remove_dir_all(&root).is_ok() {
-        removed += 1;
-    }
-    removed
 }
 
 /// Clean up after runs whose orchestrator is gone: registered ones, and any `shoal_<id>_…`

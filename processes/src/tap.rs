@@ -9,10 +9,10 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use shoal_protocol::VehicleRecord;
-use shoal_protocol::names;
+use shoal_transport::names;
 
-use crate::ipc::{self, IpcError};
 use crate::registry;
+use shoal_transport::ipc::{self, IpcError};
 
 /// What a tap does once attached.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

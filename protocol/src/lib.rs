@@ -5,11 +5,10 @@
 //!   telemetry, records) that both engines move unchanged.
 //! - [`event`]: the rows of `events.csv`.
 //! - [`schedule`]: the resolved fault schedule plant, channel and orchestrator agree on.
-//! - [`lockstep`] and [`names`]: the process engine's own payloads and service names.
-//! - [`join`]: the handshake that hands an agent process its vehicle (fixed layouts only).
 //! - [`kind`], [`time`], [`rng`]: vehicle kinds, lockstep time and the seeded random streams.
 //!
-//! Nothing here does I/O. With the `iceoryx2` feature every payload derives iceoryx2's
+//! The process engine's own payloads (the lockstep, the join, the service names) are
+//! `shoal-transport`'s. Nothing here does I/O. With the `iceoryx2` feature every payload derives iceoryx2's
 //! `ZeroCopySend` under a stable cross-language type name (`shoal::<Type>`); without it, the
 //! physics and control crates build with no transport at all.
 
@@ -19,10 +18,7 @@
 pub const PROTOCOL_VERSION: u32 = 1;
 
 pub mod event;
-pub mod join;
 pub mod kind;
-pub mod lockstep;
-pub mod names;
 pub mod rng;
 pub mod schedule;
 pub mod time;

@@ -1,5 +1,5 @@
 """`ctypes` mirrors of every payload of Shoal's process protocol (docs/protocol.md §4, and the
-join handshake of `protocol/src/join.rs`).
+join handshake of `transport/src/join.rs`).
 
 iceoryx2 checks a payload by its type name, size and alignment when a port opens a service, so
 each mirror has the Rust type's `type_name()` and exactly its layout: fields in the same order
@@ -26,7 +26,7 @@ PROTOCOL_VERSION = 1
 #: Six doubles: a pose, a velocity or a force vector (native or full layout, see above).
 Dof6 = ctypes.c_double * 6
 
-# Lockstep constants (protocol/src/lockstep.rs).
+# Lockstep constants (transport/src/lockstep.rs).
 #: `ParkWord.tick` of a process that is not blocked.
 NOT_PARKED = 2**64 - 1
 #: `Ready.role` values.
@@ -47,7 +47,7 @@ LIVE_FAULT_BYTES = 512
 INJECT_TEXT_BYTES = 4096
 INJECT_REPLY_BYTES = 1024
 
-# Join constants (protocol/src/join.rs).
+# Join constants (transport/src/join.rs).
 JOIN_NAME_BYTES = 48
 JOIN_MESSAGE_BYTES = 256
 MAX_JOIN_OFFSETS = 512
@@ -108,7 +108,7 @@ class _Payload(ctypes.Structure):
 
 
 # -------------------------------------------------------------------------------------------
-# Lockstep payloads (protocol/src/lockstep.rs)
+# Lockstep payloads (transport/src/lockstep.rs)
 
 
 class Grant(_Payload):
@@ -378,7 +378,7 @@ class Event(_Payload):
 
 
 # -------------------------------------------------------------------------------------------
-# The join handshake (protocol/src/join.rs)
+# The join handshake (transport/src/join.rs)
 
 
 class JoinRequest(_Payload):

@@ -76,7 +76,7 @@ use pingpong::{
     IcePing, PingBudget, PingMeasured, UdsPing, follow_process, ice_services, in_threads,
     lead_process, xping_pair,
 };
-use shoal_processes::wait::{WaitStrategy, WakeCounts};
+use shoal_transport::wait::{WaitStrategy, WakeCounts};
 
 /// Frames per throughput batch, and the subscriber buffer / channel capacity that holds them.
 pub(crate) const BATCH: usize = 8;
@@ -1205,21 +1205,13 @@ pub(crate) fn leftover_files(prefix: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// The run's one iceoryx2 configuration (the transport's), under the bench's own prefix and root.
 fn ice_config(prefix: &str, root: &str) -> Result<Config> {
-    let mut cfg = Config::default();
-    cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(iox("prefix"))?;
-    cfg.global
-        .set_root_path(&iceoryx2::prelude::Path::new(root.as_bytes()).map_err(iox("root path"))?);
-    Ok(cfg)
+    Ok(shoal_transport::ipc::run_config(prefix, Path::new(root))?)
 }
 
 fn ice_node(cfg: &Config, name: &str) -> Result<Node<ipc::Service>> {
-    NodeBuilder::new()
-        .name(&NodeName::new(name).map_err(iox("node name"))?)
-        .config(cfg)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(iox("creating the node"))
+    Ok(shoal_transport::ipc::run_node(cfg, name)?)
 }
 
 /// Run the benchmark (see the module doc), stopping with [`Interrupted`] (after cleaning up)

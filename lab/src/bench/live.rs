@@ -245,7 +245,7 @@ fn run_once(
                 out_dir: dir.clone(),
                 scenario: plan.name.clone(),
                 collect_ticks: false,
-                taps: shoal_processes::ipc::DEFAULT_TAPS,
+                taps: shoal_transport::ipc::DEFAULT_TAPS,
                 intake: None,
                 external: Default::default(),
                 listen: None,

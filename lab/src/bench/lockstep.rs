@@ -52,15 +52,15 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 use shoal_engine::inline::{self, EngineError};
 use shoal_engine::{Phase, Probe, RunPlan};
-use shoal_processes::wait::WaitStrategy;
 use shoal_processes::{Pace, ProcessError, ProcessOptions};
 use shoal_protocol::VehicleState;
+use shoal_transport::wait::WaitStrategy;
 
 use super::{BenchDoc, Check, Percentiles, affinity, goals, median, ns_histogram, swarm};
+use shoal_engine::{Interrupted, Stop};
 use shoal_orchestrator::metrics::Communication;
 use shoal_orchestrator::record::{Recorder, RecorderThread};
 use shoal_orchestrator::scenario::Scenario;
-use shoal_engine::{Interrupted, Stop};
 
 /// The spin and yield budgets (µs) of the lockstep's waits at full pace.
 fn lockstep_budget() -> (u64, u64) {
@@ -798,7 +798,7 @@ pub(crate) struct ProcessRun {
     pub ticks_per_s: f64,
     pub wall_s: f64,
     pub startup_s: f64,
-    pub headers: Vec<shoal_protocol::lockstep::TickHeader>,
+    pub headers: Vec<shoal_transport::lockstep::TickHeader>,
     pub digest: String,
     pub communication: Communication,
     pub sent_by: Vec<(u32, u64)>,
@@ -837,7 +837,7 @@ pub(crate) fn process_once_as(
         out_dir: dir.clone(),
         scenario: plan.name.clone(),
         collect_ticks: true,
-        taps: shoal_processes::ipc::DEFAULT_TAPS,
+        taps: shoal_transport::ipc::DEFAULT_TAPS,
         intake: None,
         external,
         listen,
@@ -884,7 +884,7 @@ pub(crate) fn process_once_as(
 /// inline loop), `cpus` the CPUs the agents share.
 fn pool_headers(
     pool: &mut TickPool,
-    headers: &[shoal_protocol::lockstep::TickHeader],
+    headers: &[shoal_transport::lockstep::TickHeader],
     ticks: u64,
     plant_ns: f64,
     cpus: f64,
@@ -1650,7 +1650,7 @@ mod tests {
 
     #[test]
     fn headers_pool_into_latency_and_critical_path() {
-        use shoal_protocol::lockstep::TickHeader;
+        use shoal_transport::lockstep::TickHeader;
         let headers: Vec<TickHeader> = (0..=4)
             .map(|k| TickHeader {
                 tick: k,

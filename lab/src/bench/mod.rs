@@ -1,11 +1,11 @@
 //! `shoal bench …`: measurements of the machinery under the simulator, each printed as a table or
 //! as ONE JSON document, [`BenchDoc`]: `{"bench", "hardware", "settings", "results", "checks",
 //! "notes"}`. The envelope, the hardware description ([`Hardware`]), the latency summary
-//! ([`Percentiles`]) and the receive `shoal_processes::wait::Waiter` are shared by every bench (`comm`, and the
+//! ([`Percentiles`]) and the receive `shoal_transport::wait::Waiter` are shared by every bench (`comm`, and the
 //! lead's `lockstep` and `channel`).
 
 pub(crate) use shoal_processes::affinity;
-pub(crate) use shoal_processes::ipc::monotonic_ns;
+pub(crate) use shoal_transport::ipc::monotonic_ns;
 
 pub(crate) mod channel;
 pub(crate) mod comm;

@@ -88,10 +88,7 @@ impl Scenario {
     /// Merges a `--faults FILE` (only `[[fault]]` entries) into the scenario, checked like the
     /// scenario's own faults and against them; errors name that file. On error the scenario is
     /// unchanged.
-    pub fn merge_faults_file(
-        &mut self,
-        path: impl AsRef<Path>,
-    ) -> Result<(), ScenarioError> {
+    pub fn merge_faults_file(&mut self, path: impl AsRef<Path>) -> Result<(), ScenarioError> {
         let path = path.as_ref();
         let origin = path.display().to_string();
         let text = read(path, &origin)?;

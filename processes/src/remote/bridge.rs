@@ -12,9 +12,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::ZeroCopySend;
-use shoal_protocol::join::{JoinReply, JoinRequest};
-use shoal_protocol::lockstep::TickHeader;
-use shoal_protocol::{Event, VehicleRecord, VehicleState, names};
+use shoal_protocol::{Event, VehicleRecord, VehicleState};
+use shoal_transport::join::{JoinReply, JoinRequest};
+use shoal_transport::lockstep::TickHeader;
+use shoal_transport::names;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
@@ -24,10 +25,10 @@ use super::{
     BRIDGE_ALIVE, JOIN_KEY, POLL, Side, ZenohError, access_control, agent_alive_key, command_key,
     key, open_session, tick_key, wire, zerr,
 };
-use crate::ipc::{self, IpcError, Svc};
 use crate::registry;
 use crate::roles::agent::{self, AgentNodeError};
-use crate::wait::WaitStrategy;
+use shoal_transport::ipc::{self, IpcError, Svc};
+use shoal_transport::wait::WaitStrategy;
 
 /// How long a run that was just started has to register.
 const REGISTER_PATIENCE: Duration = Duration::from_secs(10);

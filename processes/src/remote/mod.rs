@@ -23,9 +23,9 @@ pub fn key(run_id: &str, rest: &str) -> String {
 
 /// The services the bridge republishes, each on the key of its own name under the run's prefix.
 pub const TAPPED: [&str; 3] = [
-    shoal_protocol::names::STATES,
-    shoal_protocol::names::RECORDS,
-    shoal_protocol::names::CHANNEL_EVENTS,
+    shoal_transport::names::STATES,
+    shoal_transport::names::RECORDS,
+    shoal_transport::names::CHANNEL_EVENTS,
 ];
 
 /// The join queryables, `join/<node id>`: a query carries a `JoinRequest`, the reply a

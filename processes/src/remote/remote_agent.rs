@@ -3,10 +3,11 @@
 //! through the run's bridge (the same `JoinRequest` and `JoinReply` as over iceoryx2), then
 //! answers every tick's inputs with the step of the agent the reply describes.
 
+use crate::agent_wire::JoinCodec;
 use std::time::{Duration, Instant};
 
 use shoal_agents::AgentSpec;
-use shoal_protocol::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
+use shoal_transport::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;

@@ -2,8 +2,8 @@
 //! `#[repr(C)]` layouts: zerocopy proves at compile time that none has padding.
 
 use shoal_agents::AgentOutput;
-use shoal_protocol::lockstep::SampleMsg;
 use shoal_protocol::{Command, Delivery, VehicleState};
+use shoal_transport::lockstep::SampleMsg;
 use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
 
 /// Bridge → remote agent: tick k's inputs. Followed by `deliveries` × `Delivery`.

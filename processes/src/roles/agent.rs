@@ -6,11 +6,12 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::Node;
 use shoal_agents::{AgentError, AgentOutput, AgentSpec};
-use shoal_protocol::lockstep::SampleMsg;
-use shoal_protocol::{Command, Delivery, LeaderEstimate, StateSample, VehicleState, names};
+use shoal_protocol::{Command, Delivery, LeaderEstimate, StateSample, VehicleState};
+use shoal_transport::lockstep::SampleMsg;
+use shoal_transport::names;
 
-use crate::ipc::{self, IpcError, Parker, Svc, WaitError, Waker};
-use crate::wait::WaitStrategy;
+use shoal_transport::ipc::{self, IpcError, Parker, Svc, WaitError, Waker};
+use shoal_transport::wait::WaitStrategy;
 
 /// Everything the agent process is started with.
 #[derive(Debug, Clone)]
@@ -131,7 +132,7 @@ pub(crate) fn run_with(
     } else {
         None
     };
-    let hello = ipc::announce(node, shoal_protocol::lockstep::READY_AGENT, id)?;
+    let hello = ipc::announce(node, shoal_transport::lockstep::READY_AGENT, id)?;
 
     let mut inbox: Vec<Delivery> = Vec::with_capacity(64);
     let mut own: Option<VehicleState> = None;

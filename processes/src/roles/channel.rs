@@ -6,11 +6,12 @@ use std::time::Duration;
 
 use iceoryx2::prelude::Node;
 use shoal_channel::{ChannelConfig, ChannelCore, ChannelError, addressed_to};
-use shoal_protocol::lockstep::{Grant, SampleMsg};
-use shoal_protocol::{Delivery, Event, StateSample, names};
+use shoal_protocol::{Delivery, Event, StateSample};
+use shoal_transport::lockstep::{Grant, SampleMsg};
+use shoal_transport::names;
 
-use crate::ipc::{self, IpcError, Parker, RunLayout, Svc, WaitError, Waker};
-use crate::wait::WaitStrategy;
+use shoal_transport::ipc::{self, IpcError, Parker, RunLayout, Svc, WaitError, Waker};
+use shoal_transport::wait::WaitStrategy;
 
 /// Everything the channel process is started with.
 #[derive(Debug, Clone)]
@@ -75,7 +76,7 @@ pub(crate) fn run(
     let mut live = ipc::LiveFaultInbox::open(node)?;
     let mut announced = 0u64;
     let mut waiter = Parker::open(node, names::CHANNEL, wait)?;
-    let hello = ipc::announce(node, shoal_protocol::lockstep::READY_CHANNEL, 0)?;
+    let hello = ipc::announce(node, shoal_transport::lockstep::READY_CHANNEL, 0)?;
 
     // Nothing is published before the orchestrator's first grant: by then every child has opened
     // its ports, so no delivery goes to a subscriber that does not exist yet.

@@ -14,12 +14,12 @@ use channel::ChannelNodeArgs;
 use plant::PlantNodeArgs;
 
 use crate::control::{ChildRole, receive_init};
-use crate::ipc;
-use crate::ipc::Svc;
 use crate::registry::{iox_prefix, iox_root};
 use crate::supervisor::layout_of;
-use crate::wait::WaitStrategy;
 use iceoryx2::prelude::Node;
+use shoal_transport::ipc;
+use shoal_transport::ipc::Svc;
+use shoal_transport::wait::WaitStrategy;
 
 /// Backstop of every wait once the run is going. Liveness is the supervisor's: it names a
 /// stopped or silent process within about 2 s and lets a starved one go slowly (up to a minute

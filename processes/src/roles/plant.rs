@@ -6,13 +6,12 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::Node;
 use shoal_plant::{PlantConfig, PlantCore, PlantError};
-use shoal_protocol::lockstep::Grant;
-use shoal_protocol::{
-    AgentTelemetry, Command, Dof6, FaultSchedule, VehicleRecord, VehicleState, names,
-};
+use shoal_protocol::{AgentTelemetry, Command, Dof6, FaultSchedule, VehicleRecord, VehicleState};
+use shoal_transport::lockstep::Grant;
+use shoal_transport::names;
 
-use crate::ipc::{self, IpcError, Parker, RunLayout, Svc, WaitError, Waker};
-use crate::wait::WaitStrategy;
+use shoal_transport::ipc::{self, IpcError, Parker, RunLayout, Svc, WaitError, Waker};
+use shoal_transport::wait::WaitStrategy;
 
 /// Everything the plant process is started with.
 #[derive(Debug, Clone)]
@@ -87,7 +86,7 @@ pub(crate) fn run(
         .iter()
         .map(|&id| Waker::open(node, &names::agent(id)).map(|w| (id, w)))
         .collect::<Result<_, _>>()?;
-    let hello = ipc::announce(node, shoal_protocol::lockstep::READY_PLANT, 0)?;
+    let hello = ipc::announce(node, shoal_transport::lockstep::READY_PLANT, 0)?;
 
     let slot_of = |id: u32| vehicles.iter().position(|&v| v == id);
     let mut granted = 0u64;

@@ -11,17 +11,18 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::Node;
 use shoal_engine::{Interrupted, LoopOutcome, RunPlan, Stop, TickSink};
-use shoal_protocol::lockstep::{
+use shoal_protocol::ScheduledFault;
+use shoal_transport::lockstep::{
     Grant, PHASE_DONE, PHASE_READY, READY_AGENT, READY_CHANNEL, READY_PLANT, Ready, TickHeader,
 };
-use shoal_protocol::{ScheduledFault, names};
+use shoal_transport::names;
 
 use crate::children::{BridgeProc, ChildProc, shut_down};
 use crate::control::{ChildInit, ChildRole};
-use crate::ipc::{self, IpcError, ParkWatch, RunLayout, RunServices, Svc, Waker};
 use crate::join::{Holder, JoinDesk, Verdict as JoinVerdict};
 use crate::registry::{self, RunEntry};
-use crate::wait::WaitStrategy;
+use shoal_transport::ipc::{self, IpcError, ParkWatch, RunLayout, RunServices, Svc, Waker};
+use shoal_transport::wait::WaitStrategy;
 pub use units::Pace;
 use units::{
     AgentAction, CrashSchedule, Every, GrantPolicy, Look, StallWatch, TickAssembler, Verdict,
@@ -971,7 +972,7 @@ fn drive(
             .receive()
             .map_err(|e| IpcError::new("inject", e))?
         {
-            let text = shoal_protocol::lockstep::get_text(&request.text, request.len);
+            let text = shoal_transport::lockstep::get_text(&request.text, request.len);
             let earliest = units::first_live_tick(granted, assembler.next());
             let answer = match opts.intake.as_deref_mut() {
                 None => crate::live::reply(false, 0, "this run does not take live faults"),

@@ -17,7 +17,7 @@ use shoal_protocol::{Delivery, LeaderEstimate, StateSample, VehicleState};
 
 use super::super::monotonic_ns;
 use super::{BATCH, Payload, SMALL, WAIT_DEADLINE};
-use shoal_processes::wait::{WaitError, WaitStrategy, Waiter, WakeCounts};
+use shoal_transport::wait::{WaitStrategy, Waiter, WaiterError, WakeCounts};
 
 // ---------------------------------------------------------------------------------------------
 // Wire: header and typed frames
@@ -161,10 +161,10 @@ impl Frame for DeliveryFrame {
 #[error("no message within {0:.1?}")]
 pub(super) struct Silent(pub(super) Duration);
 
-pub(super) fn wait_err(e: WaitError<anyhow::Error>) -> anyhow::Error {
+pub(super) fn wait_err(e: WaiterError<anyhow::Error>) -> anyhow::Error {
     match e {
-        WaitError::Timeout(d) => Silent(d).into(),
-        WaitError::Source(e) => e,
+        WaiterError::Timeout(d) => Silent(d).into(),
+        WaiterError::Source(e) => e,
     }
 }
 

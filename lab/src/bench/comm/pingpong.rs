@@ -6,7 +6,7 @@
 //! written into the payloads, no clock is read inside the loop and nothing is recorded: A reads
 //! the clock before the first send and after the last answer, and the result is total / N / 2.
 //! Every wait is upstream's bare busy-poll ([`spin_for`]: no PAUSE between polls, unlike the
-//! one [`shoal_processes::wait::Waiter`]'s `Spin`), with a deadline upstream does not have, so a
+//! one [`shoal_transport::wait::Waiter`]'s `Spin`), with a deadline upstream does not have, so a
 //! lost message is an error after [`WAIT_DEADLINE`], never a hang.
 //!
 //! iceoryx2 uses upstream's service settings: `[u8]` slices of the payload size, one publisher

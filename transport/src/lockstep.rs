@@ -4,14 +4,13 @@
 
 use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
 
-#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::wire::StateSample;
+use shoal_protocol::StateSample;
 
 /// The orchestrator's clock: ticks k < `through` may run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("shoal::Grant"))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("shoal::Grant")]
 #[repr(C)]
 pub struct Grant {
     /// Ticks k < `through` may run.
@@ -23,13 +22,19 @@ pub struct Grant {
 
 /// The header of every per-tick slice message.
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, IntoBytes, FromBytes, Immutable, KnownLayout,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    IntoBytes,
+    FromBytes,
+    Immutable,
+    KnownLayout,
+    ZeroCopySend,
 )]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::TickHeader")
-)]
+#[type_name("shoal::TickHeader")]
 #[repr(C)]
 pub struct TickHeader {
     /// Tick k the slice belongs to.
@@ -41,12 +46,10 @@ pub struct TickHeader {
 }
 
 /// An agent's sample message for tick k, sent every tick so the channel knows the agent is done.
-#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::SampleMsg")
+#[derive(
+    Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout, ZeroCopySend,
 )]
+#[type_name("shoal::SampleMsg")]
 #[repr(C)]
 pub struct SampleMsg {
     /// Tick k the message belongs to.
@@ -60,8 +63,8 @@ pub struct SampleMsg {
 }
 
 /// A child finished opening its ports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("shoal::Ready"))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("shoal::Ready")]
 #[repr(C)]
 pub struct Ready {
     /// [`READY_PLANT`], [`READY_CHANNEL`] or [`READY_AGENT`].
@@ -86,12 +89,8 @@ pub const PHASE_DONE: u32 = 1;
 
 /// A fault injected into a running simulation, handed to the plant and the channel. The
 /// `ScheduledFault` is bincode-encoded (it is control plane, not hot path).
-#[derive(Debug, Clone, Copy)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::LiveFaultMsg")
-)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("shoal::LiveFaultMsg")]
 #[repr(C)]
 pub struct LiveFaultMsg {
     /// 1-based: the n-th live fault of the run.
@@ -108,12 +107,8 @@ pub struct LiveFaultMsg {
 pub const LIVE_FAULT_BYTES: usize = 512;
 
 /// `shoal inject`'s request: the fault as TOML text.
-#[derive(Debug, Clone, Copy)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::InjectRequest")
-)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("shoal::InjectRequest")]
 #[repr(C)]
 pub struct InjectRequest {
     /// Bytes of `text` in use.
@@ -128,12 +123,8 @@ pub struct InjectRequest {
 pub const INJECT_TEXT_BYTES: usize = 4096;
 
 /// The orchestrator's answer: accepted at `tick`, or why not.
-#[derive(Debug, Clone, Copy)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::InjectReply")
-)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("shoal::InjectReply")]
 #[repr(C)]
 pub struct InjectReply {
     /// 1 when the fault was accepted.
@@ -172,12 +163,8 @@ pub const READY_CHANNEL: u32 = 1;
 pub const READY_AGENT: u32 = 2;
 
 /// What a parked waiter is waiting for; `tick == NOT_PARKED` while it is not parked.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::ParkWord")
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("shoal::ParkWord")]
 #[repr(C)]
 pub struct ParkWord {
     /// The tick the waiter is blocked on, or [`NOT_PARKED`] (docs/design.md §6.3).

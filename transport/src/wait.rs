@@ -79,25 +79,26 @@ pub struct WakeCounts {
     pub blocked: u64,
 }
 
-/// A wait that did not end with a message.
+/// Why the generic [`Waiter`] gave up (the run-level error, with what was awaited and for
+/// which tick, is `ipc::WaitError`).
 #[derive(Debug)]
-pub enum WaitError<E> {
+pub enum WaiterError<E> {
     /// The deadline passed first; the waiter waited this long.
     Timeout(Duration),
     /// `poll` or `block` failed.
     Source(E),
 }
 
-impl<E: fmt::Display> fmt::Display for WaitError<E> {
+impl<E: fmt::Display> fmt::Display for WaiterError<E> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            WaitError::Timeout(d) => write!(f, "nothing arrived within {d:.1?}"),
-            WaitError::Source(e) => write!(f, "{e}"),
+            WaiterError::Timeout(d) => write!(f, "nothing arrived within {d:.1?}"),
+            WaiterError::Source(e) => write!(f, "{e}"),
         }
     }
 }
 
-impl<E: fmt::Debug + fmt::Display> std::error::Error for WaitError<E> {}
+impl<E: fmt::Debug + fmt::Display> std::error::Error for WaiterError<E> {}
 
 /// A reusable receive waiter; see the module doc.
 #[derive(Debug, Clone)]
@@ -300,7 +301,7 @@ impl Waiter {
         deadline: Instant,
         poll: impl FnMut() -> Result<Option<T>, E>,
         block: impl FnMut(Duration) -> Result<Option<T>, E>,
-    ) -> Result<T, WaitError<E>> {
+    ) -> Result<T, WaiterError<E>> {
         self.wait_until(Until::At(deadline), poll, block)
     }
 
@@ -313,7 +314,7 @@ impl Waiter {
         timeout: Duration,
         poll: impl FnMut() -> Result<Option<T>, E>,
         block: impl FnMut(Duration) -> Result<Option<T>, E>,
-    ) -> Result<T, WaitError<E>> {
+    ) -> Result<T, WaiterError<E>> {
         self.wait_until(Until::After(timeout), poll, block)
     }
 
@@ -322,8 +323,8 @@ impl Waiter {
         until: Until,
         mut poll: impl FnMut() -> Result<Option<T>, E>,
         block: impl FnMut(Duration) -> Result<Option<T>, E>,
-    ) -> Result<T, WaitError<E>> {
-        if let Some(v) = poll().map_err(WaitError::Source)? {
+    ) -> Result<T, WaiterError<E>> {
+        if let Some(v) = poll().map_err(WaiterError::Source)? {
             self.counts.spin += 1;
             return Ok(v);
         }
@@ -331,7 +332,7 @@ impl Waiter {
             let mut start = None;
             loop {
                 for _ in 0..SPIN_POLLS_PER_CLOCK {
-                    if let Some(v) = poll().map_err(WaitError::Source)? {
+                    if let Some(v) = poll().map_err(WaiterError::Source)? {
                         self.counts.spin += 1;
                         return Ok(v);
                     }
@@ -340,13 +341,13 @@ impl Waiter {
                 let now = Instant::now();
                 let start = *start.get_or_insert(now);
                 if now >= until.deadline(start) {
-                    return Err(WaitError::Timeout(now.saturating_duration_since(start)));
+                    return Err(WaiterError::Timeout(now.saturating_duration_since(start)));
                 }
             }
         }
         let start = Instant::now();
         let deadline = until.deadline(start);
-        let timeout = |now: Instant| WaitError::Timeout(now.saturating_duration_since(start));
+        let timeout = |now: Instant| WaiterError::Timeout(now.saturating_duration_since(start));
         match self.strategy {
             WaitStrategy::Hybrid { spin, yield_for } => {
                 let spin_end = start + spin;
@@ -354,7 +355,7 @@ impl Waiter {
                 let mut now = start;
                 while now < spin_end {
                     for _ in 0..SPIN_POLLS_PER_CHECK {
-                        if let Some(v) = poll().map_err(WaitError::Source)? {
+                        if let Some(v) = poll().map_err(WaiterError::Source)? {
                             self.counts.spin += 1;
                             return Ok(v);
                         }
@@ -377,7 +378,7 @@ impl Waiter {
                     // which the interval covers too: a few hundred ns against LATE_YIELD.)
                     self.gate
                         .observe(now.saturating_duration_since(before), now);
-                    if let Some(v) = poll().map_err(WaitError::Source)? {
+                    if let Some(v) = poll().map_err(WaiterError::Source)? {
                         self.counts.yielded += 1;
                         return Ok(v);
                     }
@@ -402,18 +403,18 @@ impl Waiter {
         deadline: Instant,
         mut poll: impl FnMut() -> Result<Option<T>, E>,
         mut block: impl FnMut(Duration) -> Result<Option<T>, E>,
-    ) -> Result<T, WaitError<E>> {
+    ) -> Result<T, WaiterError<E>> {
         loop {
             let now = Instant::now();
             if now >= deadline {
-                return Err(WaitError::Timeout(now.saturating_duration_since(start)));
+                return Err(WaiterError::Timeout(now.saturating_duration_since(start)));
             }
             let slice = (deadline - now).min(self.max_block);
-            if let Some(v) = block(slice).map_err(WaitError::Source)? {
+            if let Some(v) = block(slice).map_err(WaiterError::Source)? {
                 self.counts.blocked += 1;
                 return Ok(v);
             }
-            if let Some(v) = poll().map_err(WaitError::Source)? {
+            if let Some(v) = poll().map_err(WaiterError::Source)? {
                 self.counts.blocked += 1;
                 return Ok(v);
             }
@@ -582,7 +583,10 @@ mod tests {
     }
     use std::cell::Cell;
 
-    fn run(strategy: WaitStrategy, ready_after_polls: u32) -> (Result<u32, WaitError<()>>, Waiter) {
+    fn run(
+        strategy: WaitStrategy,
+        ready_after_polls: u32,
+    ) -> (Result<u32, WaiterError<()>>, Waiter) {
         let mut w = Waiter::new(strategy).with_max_block(Duration::from_millis(1));
         let polls = Cell::new(0u32);
         let r = w.wait(
@@ -662,7 +666,7 @@ mod tests {
                     Ok(None)
                 },
             );
-            assert!(matches!(r, Err(WaitError::Timeout(_))), "{s:?}");
+            assert!(matches!(r, Err(WaiterError::Timeout(_))), "{s:?}");
         }
     }
 
@@ -683,7 +687,7 @@ mod tests {
                     Ok(None)
                 },
             );
-            assert!(matches!(r, Err(WaitError::Timeout(_))), "{s:?}");
+            assert!(matches!(r, Err(WaiterError::Timeout(_))), "{s:?}");
             assert!(t.elapsed() >= Duration::from_millis(20), "{s:?}");
             // An item after more polls than a spin takes between two clock reads.
             let polls = Cell::new(0u32);

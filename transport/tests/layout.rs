@@ -6,13 +6,13 @@
 use std::mem::{align_of, offset_of, size_of};
 
 use shoal_protocol::event::DETAIL_LEN;
-use shoal_protocol::lockstep::{
-    Grant, INJECT_REPLY_BYTES, INJECT_TEXT_BYTES, InjectReply, InjectRequest, LIVE_FAULT_BYTES,
-    LiveFaultMsg, ParkWord, Ready, SampleMsg, TickHeader,
-};
 use shoal_protocol::{
     AgentTelemetry, Command, Delivery, Event, LeaderEstimate, StateSample, VehicleRecord,
     VehicleState,
+};
+use shoal_transport::lockstep::{
+    Grant, INJECT_REPLY_BYTES, INJECT_TEXT_BYTES, InjectReply, InjectRequest, LIVE_FAULT_BYTES,
+    LiveFaultMsg, ParkWord, Ready, SampleMsg, TickHeader,
 };
 
 /// `size_of`, `align_of` (8 unless given) and each field's offset of `$t`.
@@ -67,7 +67,7 @@ fn the_lockstep_payloads_keep_their_layout() {
 
 #[test]
 fn the_join_payloads_keep_their_layout() {
-    use shoal_protocol::join::{
+    use shoal_transport::join::{
         FollowerConfigWire, FormationSlot, JOIN_MESSAGE_BYTES, JOIN_NAME_BYTES, JoinReply,
         JoinRequest, LeaderPathWire, MAX_JOIN_OFFSETS, MAX_JOIN_STEPS, TauStep,
     };
@@ -86,7 +86,7 @@ fn the_join_payloads_keep_their_layout() {
         rbf_width @ 176, trigger_alpha @ 184, trigger_beta @ 192, trigger_gamma @ 200,
         trigger_sigma0 @ 208, trigger_sigma_min @ 216, trigger_threshold @ 224,
         trigger_period_ticks @ 232, tau_max @ 240, trigger_weights @ 288);
-    assert_eq!(shoal_protocol::join::MAX_JOIN_POINTS, 64);
+    assert_eq!(shoal_transport::join::MAX_JOIN_POINTS, 64);
     pin!(LeaderPathWire, size 1128,
         kind @ 0, points_len @ 4, speed_mps @ 8, amplitude_m @ 16, omega_radps @ 24,
         heading_rad @ 32, radius_m @ 40, phase_rad @ 48, turn_radius_m @ 56, start_ned_m @ 64,

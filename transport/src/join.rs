@@ -8,10 +8,9 @@
 
 use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout};
 
-#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::wire::{Dof6, VehicleState};
+use shoal_protocol::{Dof6, VehicleState};
 
 /// Capacity of [`JoinRequest::name`], bytes.
 pub const JOIN_NAME_BYTES: usize = 48;
@@ -37,12 +36,10 @@ pub const PATH_NOT_CARRIED: u32 = 4;
 
 /// The path the leader's reference follows (docs/scenario.md `[leader]`); `kind` says which
 /// fields are in use, the others are 0.
-#[derive(Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::LeaderPath")
+#[derive(
+    Debug, Clone, Copy, PartialEq, IntoBytes, FromBytes, Immutable, KnownLayout, ZeroCopySend,
 )]
+#[type_name("shoal::LeaderPath")]
 #[repr(C)]
 pub struct LeaderPathWire {
     /// [`PATH_SINE`], [`PATH_LINE`], [`PATH_CIRCLE`], [`PATH_WAYPOINTS`] or
@@ -91,12 +88,8 @@ impl LeaderPathWire {
 }
 
 /// A would-be agent asks to drive one vehicle of the run.
-#[derive(Debug, Clone, Copy, IntoBytes, FromBytes, Immutable, KnownLayout)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::JoinRequest")
-)]
+#[derive(Debug, Clone, Copy, IntoBytes, FromBytes, Immutable, KnownLayout, ZeroCopySend)]
+#[type_name("shoal::JoinRequest")]
 #[repr(C)]
 pub struct JoinRequest {
     /// The protocol version the joiner speaks (`PROTOCOL_VERSION`); a different one is refused.
@@ -122,12 +115,19 @@ pub const AGENT_DAFTC: u32 = 1;
 pub const AGENT_OPEN_LOOP: u32 = 2;
 
 /// One graph node's formation offset h_j (NED, m; the leader's is 0).
-#[derive(Debug, Clone, Copy, PartialEq, Default, IntoBytes, FromBytes, Immutable, KnownLayout)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::FormationSlot")
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Default,
+    IntoBytes,
+    FromBytes,
+    Immutable,
+    KnownLayout,
+    ZeroCopySend,
 )]
+#[type_name("shoal::FormationSlot")]
 #[repr(C)]
 pub struct FormationSlot {
     /// The node id.
@@ -139,12 +139,19 @@ pub struct FormationSlot {
 }
 
 /// One step of an open-loop τ schedule: from `tick` on, τ (native layout).
-#[derive(Debug, Clone, Copy, PartialEq, Default, IntoBytes, FromBytes, Immutable, KnownLayout)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::TauStep")
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Default,
+    IntoBytes,
+    FromBytes,
+    Immutable,
+    KnownLayout,
+    ZeroCopySend,
 )]
+#[type_name("shoal::TauStep")]
 #[repr(C)]
 pub struct TauStep {
     /// First tick the step applies at.
@@ -154,12 +161,19 @@ pub struct TauStep {
 }
 
 /// A DAFTC follower's configuration, every enum as a code (docs/protocol.md §4).
-#[derive(Debug, Clone, Copy, PartialEq, Default, IntoBytes, FromBytes, Immutable, KnownLayout)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::FollowerConfig")
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Default,
+    IntoBytes,
+    FromBytes,
+    Immutable,
+    KnownLayout,
+    ZeroCopySend,
 )]
+#[type_name("shoal::FollowerConfig")]
 #[repr(C)]
 pub struct FollowerConfigWire {
     /// h_i, the follower's own offset from the leader, NED, m.
@@ -234,12 +248,8 @@ pub struct FollowerConfigWire {
 }
 
 /// The orchestrator's answer to a join: refused with a reason, or everything the agent needs.
-#[derive(Debug, Clone, Copy, IntoBytes, FromBytes, Immutable, KnownLayout)]
-#[cfg_attr(
-    feature = "iceoryx2",
-    derive(ZeroCopySend),
-    type_name("shoal::JoinReply")
-)]
+#[derive(Debug, Clone, Copy, IntoBytes, FromBytes, Immutable, KnownLayout, ZeroCopySend)]
+#[type_name("shoal::JoinReply")]
 #[repr(C)]
 pub struct JoinReply {
     /// [`JOIN_ACCEPTED`] or [`JOIN_REFUSED`].
@@ -306,7 +316,7 @@ impl JoinReply {
     /// All zeros but the version.
     pub const EMPTY: Self = Self {
         status: JOIN_REFUSED,
-        protocol_version: crate::PROTOCOL_VERSION,
+        protocol_version: shoal_protocol::PROTOCOL_VERSION,
         message_len: 0,
         orchestrator_pid: 0,
         message: [0; JOIN_MESSAGE_BYTES],

@@ -1,6 +1,6 @@
 //! Everything the process engine's processes share over iceoryx2: the per-run configuration, the
 //! services the orchestrator creates for a run (their names and payloads live in
-//! `shoal_protocol::names` and `shoal_protocol::lockstep`), the ports every process opens on
+//! `crate::names` and `crate::lockstep`), the ports every process opens on
 //! them, the encoding of live faults, and the one way every process waits and wakes.
 //!
 //! How processes wait (docs/design.md §6.3; measured on these 2-vCPU machines, see
@@ -15,7 +15,7 @@
 //! with more processes than cores a spinning waiter holds the core its producer needs.
 
 use std::cell::{Cell, RefCell};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{Ordering, fence};
 use std::time::{Duration, Instant};
 
@@ -29,18 +29,18 @@ use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactor
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
-use shoal_protocol::join::{JoinReply, JoinRequest};
-use shoal_protocol::lockstep::{
+use crate::join::{JoinReply, JoinRequest};
+use crate::lockstep::{
     Grant, InjectReply, InjectRequest, LIVE_FAULT_BYTES, LiveFaultMsg, NOT_PARKED, PHASE_DONE,
     PHASE_READY, ParkWord, Ready, SampleMsg, TickHeader,
 };
-use shoal_protocol::names;
+use crate::names;
 use shoal_protocol::{Command, Delivery, Event, ScheduledFault, VehicleRecord, VehicleState};
 
 use crate::wait::{GateTrial, WaitStrategy, Waiter};
 
 /// The iceoryx2 service variant of every process (inter-process, single-threaded ports).
-pub(crate) type Svc = iceoryx2::service::ipc::Service;
+pub type Svc = iceoryx2::service::ipc::Service;
 
 /// An iceoryx2 failure, with what was being done.
 #[derive(Debug, thiserror::Error)]
@@ -54,7 +54,7 @@ pub struct IpcError {
 
 impl IpcError {
     /// An error while doing `what`.
-    pub(crate) fn new(what: impl Into<String>, detail: impl std::fmt::Debug) -> Self {
+    pub fn new(what: impl Into<String>, detail: impl std::fmt::Debug) -> Self {
         Self {
             what: what.into(),
             detail: format!("{detail:?}"),
@@ -77,15 +77,53 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-pub(crate) fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+/// An iceoryx2 service name, or the one-line error of a name it refuses.
+pub fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(name).map_err(err("service name"))
+}
+
+/// The iceoryx2 file prefix of a run (every shm object and socket starts with it).
+pub fn iox_prefix(run_id: &str) -> String {
+    format!("shoal_{run_id}_")
+}
+
+/// The iceoryx2 root folder of a run (node and service folders, event sockets). On tmpfs:
+/// many nodes starting at once are slow on disk (iceoryx2 FAQ).
+pub fn iox_root(run_id: &str) -> PathBuf {
+    PathBuf::from(format!("/dev/shm/shoal_{run_id}_root"))
+}
+
+/// Remove every iceoryx2 file of a run: its shm objects and its root folder.
+pub fn remove_iox_files(run_id: &str) -> usize {
+    let prefix = iox_prefix(run_id);
+    let mut removed = 0;
+    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+        for e in dir.filter_map(|e| e.ok()) {
+            let name = e.file_name();
+            let Some(name) = name.to_str() else { continue };
+            if name.starts_with(&prefix) {
+                let p = e.path();
+                let ok = if p.is_dir() {
+                    std::fs::remove_dir_all(&p).is_ok()
+                } else {
+                    std::fs::remove_file(&p).is_ok()
+                };
+                removed += ok as usize;
+            }
+        }
+    }
+    let root = iox_root(run_id);
+    if root.exists() && std::fs::remove_dir_all(&root).is_ok() {
+        removed += 1;
+    }
+    removed
 }
 
 /// The per-run iceoryx2 configuration: every file starts with `prefix`, node and service
 /// folders and event sockets live under `root`. Dead-node cleanup on node destruction is off:
 /// the orchestrator removes a run's files itself, and children dying at shutdown would otherwise
 /// race to clean up each other.
-pub(crate) fn run_config(prefix: &str, root: &Path) -> Result<Config, IpcError> {
+pub fn run_config(prefix: &str, root: &Path) -> Result<Config, IpcError> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(err("run prefix"))?;
     let mut root_s = root.to_string_lossy().to_string();
@@ -100,7 +138,7 @@ pub(crate) fn run_config(prefix: &str, root: &Path) -> Result<Config, IpcError> 
 
 /// A node of this run with signal handling left to us (iceoryx2 would otherwise take SIGINT and
 /// SIGTERM over).
-pub(crate) fn run_node(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
+pub fn run_node(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
     NodeBuilder::new()
         .name(&NodeName::new(name).map_err(err("node name"))?)
@@ -115,17 +153,17 @@ pub(crate) fn run_node(cfg: &Config, name: &str) -> Result<Node<Svc>, IpcError> 
 
 /// Who is in a run, as the services need it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub(crate) struct RunLayout {
+pub struct RunLayout {
     /// Vehicle ids in plant order.
-    pub(crate) vehicles: Vec<u32>,
+    pub vehicles: Vec<u32>,
     /// Ids of every agent process (the leader 0 first, then every vehicle).
-    pub(crate) agents: Vec<u32>,
+    pub agents: Vec<u32>,
     /// Graph nodes (the leader and closed-loop followers): they send samples.
-    pub(crate) graph: Vec<u32>,
+    pub graph: Vec<u32>,
     /// Agents that receive deliveries (closed-loop followers).
-    pub(crate) receivers: Vec<u32>,
+    pub receivers: Vec<u32>,
     /// Ticks granted at once at full pace; buffers of the recorder streams are sized from it.
-    pub(crate) grant_window: u64,
+    pub grant_window: u64,
 }
 
 impl RunLayout {
@@ -140,35 +178,35 @@ impl RunLayout {
 }
 
 /// A publish-subscribe service of payload `T` with user header `H`.
-pub(crate) type PubSub<T, H = ()> = PubSubFactory<Svc, T, H>;
+pub type PubSub<T, H = ()> = PubSubFactory<Svc, T, H>;
 /// A blackboard holding one process's park word (key 0).
-pub(crate) type Blackboard = BlackboardFactory<Svc, u64>;
+pub type Blackboard = BlackboardFactory<Svc, u64>;
 /// An event service: one process's `wake/<who>`.
-pub(crate) type EventService = EventFactory<Svc>;
+pub type EventService = EventFactory<Svc>;
 
 /// Live faults a run accepts.
-pub(crate) const MAX_LIVE_FAULTS: usize = 64;
+pub const MAX_LIVE_FAULTS: usize = 64;
 
 /// Every service of a run, created by the orchestrator before it starts the children (the
 /// creator fixes the limits). Dropping it releases them. The orchestrator opens ports on the
 /// public fields; the `_` fields only keep the children's services alive for the run.
-pub(crate) struct RunServices {
+pub struct RunServices {
     /// `clock`: grants to the plant and the channel.
-    pub(crate) clock: PubSub<Grant>,
+    pub clock: PubSub<Grant>,
     _states: PubSub<[VehicleState], TickHeader>,
     _commands: PubSub<Command>,
     _samples: PubSub<SampleMsg>,
     _deliveries: Vec<PubSub<[Delivery], TickHeader>>,
     /// `records`: the plant's per-tick records, to the recorder.
-    pub(crate) records: PubSub<[VehicleRecord], TickHeader>,
+    pub records: PubSub<[VehicleRecord], TickHeader>,
     /// `channel-events`: the channel's per-tick events, to the recorder.
-    pub(crate) channel_events: PubSub<[Event], TickHeader>,
+    pub channel_events: PubSub<[Event], TickHeader>,
     /// `ready`: every child announces itself once its ports are open.
-    pub(crate) ready: PubSub<Ready>,
+    pub ready: PubSub<Ready>,
     /// `live-faults`: injected faults, to the plant and the channel.
-    pub(crate) live_faults: PubSub<LiveFaultMsg>,
+    pub live_faults: PubSub<LiveFaultMsg>,
     /// `inject`: `shoal inject`'s requests and the orchestrator's replies.
-    pub(crate) inject: iceoryx2::service::port_factory::request_response::PortFactory<
+    pub inject: iceoryx2::service::port_factory::request_response::PortFactory<
         Svc,
         InjectRequest,
         (),
@@ -176,7 +214,7 @@ pub(crate) struct RunServices {
         (),
     >,
     /// `join`: every vehicle agent's join request and the orchestrator's reply.
-    pub(crate) join: iceoryx2::service::port_factory::request_response::PortFactory<
+    pub join: iceoryx2::service::port_factory::request_response::PortFactory<
         Svc,
         JoinRequest,
         (),
@@ -224,11 +262,7 @@ fn create_blackboard(
 impl RunServices {
     /// Create every service of `layout`'s run on the orchestrator's `node`, with room for `taps`
     /// outside readers.
-    pub(crate) fn create(
-        node: &Node<Svc>,
-        layout: &RunLayout,
-        taps: usize,
-    ) -> Result<Self, IpcError> {
+    pub fn create(node: &Node<Svc>, layout: &RunLayout, taps: usize) -> Result<Self, IpcError> {
         let nodes = layout.nodes(taps);
         let n_agents = layout.agents.len();
         let stream = layout.stream_buffer();
@@ -419,7 +453,7 @@ impl RunServices {
 }
 
 /// Open a publish-subscribe service a run created.
-pub(crate) fn open_pubsub<T: std::fmt::Debug + ZeroCopySend + 'static>(
+pub fn open_pubsub<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
 ) -> Result<PubSub<T>, IpcError> {
@@ -430,7 +464,7 @@ pub(crate) fn open_pubsub<T: std::fmt::Debug + ZeroCopySend + 'static>(
 }
 
 /// Open a publish-subscribe service with a tick header.
-pub(crate) fn open_ticked<T: std::fmt::Debug + ZeroCopySend + 'static>(
+pub fn open_ticked<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     name: &str,
 ) -> Result<PubSub<[T], TickHeader>, IpcError> {
@@ -442,7 +476,7 @@ pub(crate) fn open_ticked<T: std::fmt::Debug + ZeroCopySend + 'static>(
 }
 
 /// A subscriber with the largest buffer the service allows.
-pub(crate) fn subscriber<
+pub fn subscriber<
     T: std::fmt::Debug + IceoryxSend + ?Sized + 'static,
     H: std::fmt::Debug + ZeroCopySend + 'static,
 >(
@@ -457,7 +491,7 @@ pub(crate) fn subscriber<
 }
 
 /// A publisher of fixed-size messages that never blocks.
-pub(crate) fn publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
+pub fn publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
     f: &PubSub<T>,
     what: &str,
 ) -> Result<iceoryx2::port::publisher::Publisher<Svc, T, ()>, IpcError> {
@@ -469,7 +503,7 @@ pub(crate) fn publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
 }
 
 /// A publisher of per-tick slices of at most `max_len` elements (grows if ever exceeded).
-pub(crate) fn slice_publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
+pub fn slice_publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
     f: &PubSub<[T], TickHeader>,
     max_len: usize,
     what: &str,
@@ -484,7 +518,7 @@ pub(crate) fn slice_publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
 }
 
 /// Publish `items` as the message of tick `tick`.
-pub(crate) fn send_slice<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+pub fn send_slice<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     p: &iceoryx2::port::publisher::Publisher<Svc, [T], TickHeader>,
     tick: u64,
     items: &[T],
@@ -494,7 +528,7 @@ pub(crate) fn send_slice<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
 }
 
 /// [`send_slice`] with the tick's compute time in the header.
-pub(crate) fn send_slice_timed<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+pub fn send_slice_timed<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     p: &iceoryx2::port::publisher::Publisher<Svc, [T], TickHeader>,
     tick: u64,
     compute_ns: u64,
@@ -512,7 +546,7 @@ pub(crate) fn send_slice_timed<T: std::fmt::Debug + ZeroCopySend + Copy + 'stati
 }
 
 /// What a child keeps alive after announcing itself (dropping it may lose the `ready` message).
-pub(crate) struct Announcement {
+pub struct Announcement {
     _service: PubSub<Ready>,
     publisher: iceoryx2::port::publisher::Publisher<Svc, Ready, ()>,
     ready: Ready,
@@ -521,7 +555,7 @@ pub(crate) struct Announcement {
 impl Announcement {
     /// Tell the orchestrator this process ran its last tick, with its count of lost wake-ups
     /// (and, from the channel, its digest).
-    pub(crate) fn done(&self, rescued: u64, channel_digest: [u8; 32]) -> Result<(), IpcError> {
+    pub fn done(&self, rescued: u64, channel_digest: [u8; 32]) -> Result<(), IpcError> {
         self.publisher
             .send_copy(Ready {
                 phase: PHASE_DONE,
@@ -536,7 +570,7 @@ impl Announcement {
 
 /// Tell the orchestrator this process has opened all its ports (keep the result alive: a
 /// publisher that sends and drops at once can lose its sample).
-pub(crate) fn announce(node: &Node<Svc>, role: u32, id: u32) -> Result<Announcement, IpcError> {
+pub fn announce(node: &Node<Svc>, role: u32, id: u32) -> Result<Announcement, IpcError> {
     let service = open_pubsub::<Ready>(node, names::READY)?;
     let publisher = service
         .publisher_builder()
@@ -563,10 +597,17 @@ pub(crate) fn announce(node: &Node<Svc>, role: u32, id: u32) -> Result<Announcem
 
 /// Why a wait ended without its data.
 #[derive(Debug, thiserror::Error)]
-pub(crate) enum WaitError {
+pub enum WaitError {
     /// The data of `tick` did not come within `secs`; `what` names what was awaited.
     #[error("no {what} for tick {tick} within {secs:.1} s")]
-    Deadline { what: String, tick: u64, secs: f64 },
+    Deadline {
+        /// What was awaited, e.g. "commands" or "command from agent 3".
+        what: String,
+        /// The tick it was awaited for.
+        tick: u64,
+        /// How long it was awaited, s.
+        secs: f64,
+    },
     /// The orchestrator's end of the control pipe closed.
     #[error("the orchestrator is gone")]
     Abandoned,
@@ -577,7 +618,7 @@ pub(crate) enum WaitError {
 
 /// One process's parking place: its event listener and its park word. It waits through the one
 /// [`Waiter`] of [`crate::wait`], whose `block` is the park protocol of the module doc.
-pub(crate) struct Parker {
+pub struct Parker {
     listener: Listener<Svc>,
     _writer: Writer<Svc, u64>,
     /// "Waiting for tick k", or `NOT_PARKED`; read by every waker before it notifies.
@@ -617,11 +658,7 @@ fn open_wake_and_park(node: &Node<Svc>, who: &str) -> Result<(EventService, Blac
 
 impl Parker {
     /// The parker of process `who` (its `wake/<who>` listener and `park/<who>` word).
-    pub(crate) fn open(
-        node: &Node<Svc>,
-        who: &str,
-        strategy: WaitStrategy,
-    ) -> Result<Self, IpcError> {
+    pub fn open(node: &Node<Svc>, who: &str, strategy: WaitStrategy) -> Result<Self, IpcError> {
         let (ev, bb) = open_wake_and_park(node, who)?;
         let listener = ev.listener_builder().create().map_err(err("listener"))?;
         // One writer per park word: a restarted agent gets it only because its predecessor
@@ -643,7 +680,7 @@ impl Parker {
     /// the run. A process that exited at once would take its publishers' unread samples with
     /// it: iceoryx2 drops them when the publisher goes (the channel of a 150-follower swarm
     /// lost the last tick's samples of the agents that had already exited).
-    pub(crate) fn linger(&mut self, end: u64, abandoned: &dyn Fn() -> bool) {
+    pub fn linger(&mut self, end: u64, abandoned: &dyn Fn() -> bool) {
         self.park.update_with_copy(ParkWord { tick: end });
         while !abandoned() {
             std::thread::sleep(Duration::from_millis(20));
@@ -664,13 +701,13 @@ impl Parker {
     }
 
     /// Lost wake-ups the safety net rescued so far.
-    pub(crate) fn rescued(&self) -> u64 {
+    pub fn rescued(&self) -> u64 {
         self.rescued
     }
 
     /// Wait until `ready()` says the data of `tick` is complete. `ready` drains the subscribers
     /// without blocking. Fails after `deadline` without the data, or at once when `abandoned()`.
-    pub(crate) fn wait(
+    pub fn wait(
         &mut self,
         tick: u64,
         what: &str,
@@ -725,25 +762,25 @@ impl Parker {
                 }
                 Ok(())
             }
-            Err(crate::wait::WaitError::Timeout(_)) => Err(WaitError::Deadline {
+            Err(crate::wait::WaiterError::Timeout(_)) => Err(WaitError::Deadline {
                 what: what.into(),
                 tick,
                 secs: deadline.as_secs_f64(),
             }),
-            Err(crate::wait::WaitError::Source(e)) => Err(e),
+            Err(crate::wait::WaiterError::Source(e)) => Err(e),
         }
     }
 }
 
 /// The supervisor's view of one process's park word: what it waits for, if it is parked.
-pub(crate) struct ParkWatch {
+pub struct ParkWatch {
     _reader: Reader<Svc, u64>,
     park: EntryHandle<Svc, u64, ParkWord>,
 }
 
 impl ParkWatch {
     /// Watch the park word of process `who`.
-    pub(crate) fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
+    pub fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
         let (_, bb) = open_wake_and_park(node, who)?;
         Self::on(&bb)
     }
@@ -759,21 +796,21 @@ impl ParkWatch {
     }
 
     /// The tick it is parked waiting for, or None when it is not parked.
-    pub(crate) fn parked(&self) -> Option<u64> {
+    pub fn parked(&self) -> Option<u64> {
         let word = *self.park.get();
         (word.tick != NOT_PARKED).then_some(word.tick)
     }
 }
 
 /// A sender's handle on one receiver: its notifier and its park word.
-pub(crate) struct Waker {
+pub struct Waker {
     notifier: Notifier<Svc>,
     park: ParkWatch,
 }
 
 impl Waker {
     /// The waker of process `who` (its `wake/<who>` notifier and `park/<who>` word).
-    pub(crate) fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
+    pub fn open(node: &Node<Svc>, who: &str) -> Result<Self, IpcError> {
         let (ev, bb) = open_wake_and_park(node, who)?;
         let notifier = ev.notifier_builder().create().map_err(err("notifier"))?;
         Ok(Self {
@@ -784,7 +821,7 @@ impl Waker {
 
     /// After publishing data of `tick`: wake the receiver if it is parked waiting for a tick at
     /// or before it.
-    pub(crate) fn wake(&mut self, tick: u64) -> Result<(), IpcError> {
+    pub fn wake(&mut self, tick: u64) -> Result<(), IpcError> {
         fence(Ordering::SeqCst);
         if self.park.parked().is_some_and(|t| t <= tick) {
             self.notifier.notify().map_err(err("notify"))?;
@@ -801,10 +838,7 @@ fn bincode_config() -> bincode::config::Configuration {
 }
 
 /// Encode a live fault for the `live-faults` service.
-pub(crate) fn encode_live_fault(
-    seq: u64,
-    fault: &ScheduledFault,
-) -> Result<LiveFaultMsg, IpcError> {
+pub fn encode_live_fault(seq: u64, fault: &ScheduledFault) -> Result<LiveFaultMsg, IpcError> {
     let body = bincode::serde::encode_to_vec(fault, bincode_config())
         .map_err(err("encoding a live fault"))?;
     if body.len() > LIVE_FAULT_BYTES {
@@ -825,7 +859,7 @@ pub(crate) fn encode_live_fault(
 
 /// The faults injected into this run, as the plant and the channel receive them. Every grant
 /// says how many have been published; a process reads them all before running a tick.
-pub(crate) struct LiveFaultInbox {
+pub struct LiveFaultInbox {
     _service: PubSub<LiveFaultMsg>,
     subscriber: iceoryx2::port::subscriber::Subscriber<Svc, LiveFaultMsg, ()>,
     received: u64,
@@ -833,7 +867,7 @@ pub(crate) struct LiveFaultInbox {
 
 impl LiveFaultInbox {
     /// Subscribe to the run's `live-faults` (its history holds every fault published so far).
-    pub(crate) fn open(node: &Node<Svc>) -> Result<Self, IpcError> {
+    pub fn open(node: &Node<Svc>) -> Result<Self, IpcError> {
         let service = open_pubsub::<LiveFaultMsg>(node, names::LIVE_FAULTS)?;
         let subscriber = subscriber(&service, "live-fault subscriber")?;
         Ok(Self {
@@ -844,12 +878,12 @@ impl LiveFaultInbox {
     }
 
     /// Faults received so far.
-    pub(crate) fn received(&self) -> u64 {
+    pub fn received(&self) -> u64 {
         self.received
     }
 
     /// Every live fault that arrived since the last call, in order.
-    pub(crate) fn drain(&mut self) -> Result<Vec<ScheduledFault>, IpcError> {
+    pub fn drain(&mut self) -> Result<Vec<ScheduledFault>, IpcError> {
         let mut out = Vec::new();
         while let Some(msg) = self.subscriber.receive().map_err(err("live faults"))? {
             if msg.seq <= self.received {
@@ -866,7 +900,7 @@ impl LiveFaultInbox {
 
     /// Drain until `announced` faults have arrived (they were published before the grant that
     /// announced them, so this is immediate unless the scheduler is very late).
-    pub(crate) fn catch_up(
+    pub fn catch_up(
         &mut self,
         announced: u64,
         deadline: Duration,
@@ -891,7 +925,6 @@ impl LiveFaultInbox {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::registry::{iox_root, remove_iox_files};
 
     /// One parker ("p") and its waker on a run of their own; its files go when it drops.
     struct Pair {
@@ -905,8 +938,7 @@ mod tests {
     impl Pair {
         fn new(tag: &str) -> Self {
             let run_id = format!("ut{tag}{}", std::process::id());
-            let cfg = run_config(&crate::registry::iox_prefix(&run_id), &iox_root(&run_id))
-                .expect("config");
+            let cfg = run_config(&iox_prefix(&run_id), &iox_root(&run_id)).expect("config");
             let node = run_node(&cfg, "unit").expect("node");
             let services = (
                 create_event(&node, &names::wake("p"), 1, 1).expect("event"),
