@@ -232,7 +232,7 @@ pub fn ps_main(json: bool) -> u8 {
         return 0;
     }
     out!(
-        "{:<10} {:>8} {:<28} {:>9} {:>22}  folder",
+        "{:<10} {:>8} {:<28} {:>9} {:>22}  FOLDER",
         "RUN ID",
         "PID",
         "SCENARIO",

@@ -97,8 +97,11 @@ fn fresh(bin: &Path) -> Result<(), String> {
         "plant",
         "agents",
         "engine",
+        "transport",
         "processes",
         "orchestrator",
+        "lab",
+        "cli",
     ]
     .iter()
     .map(|c| root.join(c))
