@@ -4,7 +4,8 @@
 
 use std::time::Instant;
 
-use crate::lockstep::{Lockstep, Probe, StepError};
+use crate::lockstep::{Lockstep, StepError};
+use crate::phases::Probe;
 use crate::plan::RunPlan;
 use crate::sink::{LoopOutcome, TickSink};
 use crate::stop::{Interrupted, Stop};

@@ -1,18 +1,19 @@
-//! The one tick loop: every core of a run stepped in lockstep with the tick semantics of
-//! docs/design.md §3. The inline engine is this loop and a sink; the lockstep bench is the same
-//! loop with a timing [`Probe`]; nothing else steps the cores.
+//! The one tick loop in one thread: the phases of a tick ([`crate::phases`]) composed in the
+//! order of docs/design.md §3. The inline engine is this loop and a sink; the lockstep bench is
+//! the same loop with a timing [`Probe`]. Every engine runs the same phases: the process engine's
+//! role shells run the plant, channel and agent phases one per process, and the channel bench
+//! drives the channel phase alone.
 //!
 //! Tick k covers [t_k, t_k+1): the channel delivers every copy with arrival ≤ t_k, each agent
 //! reads its own state at t_k and its deliveries and emits τ_k and maybe a sample stamped t_k,
 //! the channel enqueues the new samples, and the plant integrates to t_k+1 under τ_k held.
 
-use shoal_agents::{Agent, AgentError};
-use shoal_channel::{ChannelCore, ChannelError, addressed_to};
-use shoal_plant::{PlantCore, PlantError};
-use shoal_protocol::{
-    AgentTelemetry, Delivery, Dof6, Event, StateSample, VehicleRecord, VehicleState,
-};
+use shoal_agents::AgentError;
+use shoal_channel::ChannelError;
+use shoal_plant::PlantError;
+use shoal_protocol::{Event, VehicleRecord, VehicleState};
 
+use crate::phases::{AgentPhase, ChannelPhase, Phase, PlantPhase, Probe};
 use crate::plan::RunPlan;
 
 /// Why a tick could not be stepped.
@@ -29,29 +30,6 @@ pub enum StepError {
     Channel(#[from] ChannelError),
 }
 
-/// The parts of a tick a [`Probe`] can time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Phase {
-    /// The channel's topology switch and deliveries at the start of the tick, and its enqueueing
-    /// of the tick's samples at the end.
-    Channel,
-    /// One agent's step.
-    Agent,
-    /// The plant's RK4 step.
-    Plant,
-}
-
-/// Hooks around the phases of a tick (rapier's counters in spirit): the inline engine passes
-/// `()`, whose empty hooks compile away; the lockstep bench passes a timer.
-pub trait Probe {
-    /// `phase` starts.
-    fn enter(&mut self, _phase: Phase) {}
-    /// `phase` ended.
-    fn leave(&mut self, _phase: Phase) {}
-}
-
-impl Probe for () {}
-
 /// What a tick produced, borrowed from the loop until the next step.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct TickOutput<'a> {
@@ -61,49 +39,30 @@ pub(crate) struct TickOutput<'a> {
     pub(crate) events: &'a [Event],
 }
 
-/// Every core of a run and the buffers one tick needs (none allocates after warm-up).
+/// Every phase of a run (none allocates after warm-up).
 pub(crate) struct Lockstep<'p> {
     plan: &'p RunPlan,
-    plant: PlantCore,
-    channel: ChannelCore,
-    /// Agents in id order, the leader first; `None` while crashed.
-    agents: Vec<Option<Agent>>,
-    /// Each agent's vehicle slot in the plant (None for the leader).
-    vehicle_slot: Vec<Option<usize>>,
-    events: Vec<Event>,
-    deliveries: Vec<Delivery>,
-    samples: Vec<StateSample>,
-    commands: Vec<Dof6>,
-    tau_act: Vec<Dof6>,
-    telemetry: Vec<AgentTelemetry>,
-    records: Vec<VehicleRecord>,
+    plant: PlantPhase,
+    channel: ChannelPhase,
+    /// Agents in id order, the leader first.
+    agents: Vec<AgentPhase>,
 }
 
 impl<'p> Lockstep<'p> {
-    /// Build every core of `plan` at t = 0.
+    /// Build every phase of `plan` at t = 0.
     pub(crate) fn new(plan: &'p RunPlan) -> Result<Self, StepError> {
-        let plant = PlantCore::new(plan.plant.clone())?;
-        let channel = ChannelCore::new(plan.channel.clone())?;
-        let agents = plan.agents.iter().map(|a| Some(a.build())).collect();
-        let vehicle_slot = plan
+        let plant = PlantPhase::new(plan.plant.clone())?;
+        let channel = ChannelPhase::new(plan.channel.clone())?;
+        let agents = plan
             .agents
             .iter()
-            .map(|a| plan.vehicle_slot(a.id()))
+            .map(|a| AgentPhase::new(a.clone(), plan.vehicle_slot(a.id())))
             .collect();
-        let n = plant.states().len();
         Ok(Self {
             plan,
             plant,
             channel,
             agents,
-            vehicle_slot,
-            events: Vec::with_capacity(1024),
-            deliveries: Vec::with_capacity(1024),
-            samples: Vec::with_capacity(plan.agents.len()),
-            commands: vec![[0.0; 6]; n],
-            tau_act: vec![[0.0; 6]; n],
-            telemetry: vec![AgentTelemetry::NONE; n],
-            records: Vec::with_capacity(n),
         })
     }
 
@@ -123,70 +82,35 @@ impl<'p> Lockstep<'p> {
         k: u64,
         probe: &mut impl Probe,
     ) -> Result<TickOutput<'_>, StepError> {
-        let schedule = &self.plan.schedule;
         probe.enter(Phase::Channel);
-        self.events.clear();
-        self.channel.begin_tick(k, &mut self.events);
-        self.deliveries.clear();
-        self.channel
-            .deliver(k, &mut self.deliveries, &mut self.events);
+        self.channel.deliver(k);
         probe.leave(Phase::Channel);
 
-        self.samples.clear();
-        for (idx, slot) in self.agents.iter_mut().enumerate() {
-            let spec = &self.plan.agents[idx];
-            let id = spec.id();
-            if !schedule.agent_alive(id, k) {
-                *slot = None;
-            } else if slot.is_none() {
-                // agent_restart: a fresh agent with fresh controller state.
-                *slot = Some(spec.build());
-            }
-            let vehicle = self.vehicle_slot[idx];
-            let Some(agent) = slot.as_mut() else {
-                // A crashed agent's vehicle holds τ = 0.
-                if let Some(v) = vehicle {
-                    self.commands[v] = [0.0; 6];
-                    self.telemetry[v] = AgentTelemetry::NONE;
-                }
+        self.plant.begin(k);
+        for agent in &mut self.agents {
+            // A crashed agent's vehicle holds τ = 0 (the plant phase's default).
+            if !agent.begin(&self.plan.schedule, k) {
                 continue;
-            };
-            let own = vehicle.map(|v| &self.plant.states()[v]);
+            }
+            let id = agent.id();
+            let own = agent.own_state(self.plant.states());
             probe.enter(Phase::Agent);
-            let out = agent.step(k, own, addressed_to(&self.deliveries, id));
+            let out = agent.step(k, own, self.channel.addressed_to(id));
             probe.leave(Phase::Agent);
             let out = out?;
-            if let Some(s) = out.sample {
-                self.samples.push(s);
-            }
-            if let Some(v) = vehicle {
-                self.commands[v] = out.tau;
-                self.telemetry[v] = out.telemetry;
+            self.channel.admit(id, k, out.sample.as_ref());
+            if let Some(v) = agent.vehicle_slot() {
+                self.plant.admit(v, k, &out.tau, &out.telemetry);
             }
         }
         probe.enter(Phase::Channel);
-        self.channel.send(k, &self.samples, &mut self.events);
+        self.channel.send();
         probe.leave(Phase::Channel);
 
-        self.records.clear();
-        for (v, s) in self.plant.states().iter().enumerate() {
-            self.records.push(VehicleRecord {
-                state: *s,
-                tau: self.commands[v],
-                tau_act: [0.0; 6],
-                telemetry: self.telemetry[v],
-            });
-        }
-        probe.enter(Phase::Plant);
-        let stepped = self.plant.step(&self.commands, &mut self.tau_act);
-        probe.leave(Phase::Plant);
-        stepped?;
-        for (r, a) in self.records.iter_mut().zip(&self.tau_act) {
-            r.tau_act = *a;
-        }
+        let records = self.plant.step(probe)?;
         Ok(TickOutput {
-            records: &self.records,
-            events: &self.events,
+            records,
+            events: self.channel.events(),
         })
     }
 }
