@@ -100,7 +100,7 @@ impl<'p> Lockstep<'p> {
             let out = out?;
             self.channel.admit(id, k, out.sample.as_ref());
             if let Some(v) = agent.vehicle_slot() {
-                self.plant.admit(v, k, &out.tau, &out.telemetry);
+                self.plant.admit_slot(v, k, &out.tau, &out.telemetry);
             }
         }
         probe.enter(Phase::Channel);

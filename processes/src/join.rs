@@ -12,6 +12,7 @@ use iceoryx2::port::server::Server;
 use iceoryx2::prelude::{Node, PortFactory};
 use shoal_agents::AgentSpec;
 use shoal_engine::RunPlan;
+use shoal_engine::phases::alive_until;
 use shoal_protocol::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
 use shoal_protocol::{PROTOCOL_VERSION, VehicleState, names};
 
@@ -93,22 +94,10 @@ pub(crate) fn reply_for(
     Ok(r)
 }
 
-/// The first tick at or after `start` at which the schedule has agent `id` down, or K. Being
-/// alive changes only at a crash or restart tick, so those (and `start`) are the candidates.
+/// The first tick at or after `start` at which the schedule has agent `id` down, or K (the
+/// agent phase's [`alive_until`]).
 pub(crate) fn stop_tick(plan: &RunPlan, id: u32, start: u64) -> u64 {
-    let mut candidates: Vec<u64> = vec![start];
-    for f in &plan.schedule.faults {
-        if f.action.vehicle() == Some(id) {
-            candidates.push(f.start_tick);
-            candidates.extend(f.end_tick);
-        }
-    }
-    candidates.sort_unstable();
-    candidates
-        .into_iter()
-        .filter(|&k| k >= start && k < plan.ticks)
-        .find(|&k| !plan.schedule.agent_alive(id, k))
-        .unwrap_or(plan.ticks)
+    alive_until(&plan.schedule, id, start, plan.ticks)
 }
 
 /// Decide a request against the seats (sans-IO): which seat it takes, or why not.

@@ -73,8 +73,7 @@ impl ChannelPhase {
         self.events.clear();
         self.core.begin_tick(k, &mut self.events);
         self.deliveries.clear();
-        self.core
-            .deliver(k, &mut self.deliveries, &mut self.events);
+        self.core.deliver(k, &mut self.deliveries, &mut self.events);
         self.nodes.begin(&self.schedule, k);
     }
 

@@ -87,19 +87,43 @@ impl PlantPhase {
         self.telemetry.fill(AgentTelemetry::NONE);
     }
 
-    /// The command of the vehicle in plant slot `slot` for tick `tick`: taken if it is for the
-    /// tick begun, its agent is expected and it was not heard from yet.
+    /// The command of vehicle `id` for tick `tick`: taken if it is for the tick begun, the
+    /// vehicle's agent is expected and was not heard from yet.
     pub fn admit(
+        &mut self,
+        id: u32,
+        tick: u64,
+        tau: &Dof6,
+        telemetry: &AgentTelemetry,
+    ) -> Admission {
+        let slot = self.slot_of(id);
+        self.take(slot, tick, tau, telemetry)
+    }
+
+    /// [`PlantPhase::admit`] for the vehicle in plant slot `slot` (a driver that knows it).
+    pub fn admit_slot(
         &mut self,
         slot: usize,
         tick: u64,
         tau: &Dof6,
         telemetry: &AgentTelemetry,
     ) -> Admission {
-        let a = self.agents.admit(Some(slot), tick);
-        if a == Admission::Admitted {
-            self.tau[slot] = *tau;
-            self.telemetry[slot] = *telemetry;
+        self.take(Some(slot), tick, tau, telemetry)
+    }
+
+    fn take(
+        &mut self,
+        slot: Option<usize>,
+        tick: u64,
+        tau: &Dof6,
+        telemetry: &AgentTelemetry,
+    ) -> Admission {
+        let a = self.agents.admit(slot, tick);
+        if a == Admission::Admitted
+            && let Some(s) = slot
+        {
+            self.tau[s] = *tau;
+            self.telemetry[s] = *telemetry;
         }
         a
     }
@@ -121,7 +145,12 @@ impl PlantPhase {
     /// `probe` brackets the integration alone with [`Phase::Plant`].
     pub fn step(&mut self, probe: &mut impl Probe) -> Result<&[VehicleRecord], PlantError> {
         self.records.clear();
-        for ((s, tau), telemetry) in self.core.states().iter().zip(&self.tau).zip(&self.telemetry)
+        for ((s, tau), telemetry) in self
+            .core
+            .states()
+            .iter()
+            .zip(&self.tau)
+            .zip(&self.telemetry)
         {
             self.records.push(VehicleRecord {
                 state: *s,

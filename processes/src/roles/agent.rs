@@ -1,15 +1,20 @@
-//! The agent process: one vehicle's (or the leader's) agent as a thin shell around its core. Per
-//! tick k it waits for its deliveries and the plant's states of tick k, steps the agent, and
-//! publishes τ_k to the plant and its sample message to the channel.
+//! The agent process: one vehicle's (or the leader's) agent as a thin shell around its agent
+//! phase ([`AgentPhase`]). Per tick k it waits for its deliveries and the plant's states of tick
+//! k, steps the agent, and publishes τ_k to the plant and its sample message to the channel. The
+//! process runs its agent's window of ticks, `start_tick..stop_tick` (the schedule's
+//! [`alive_until`](shoal_engine::phases::alive_until)): a crash ends the process, a restart is a
+//! new process with a fresh agent.
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::Node;
 use shoal_agents::{AgentError, AgentOutput, AgentSpec};
+use shoal_engine::phases::AgentPhase;
 use shoal_protocol::lockstep::SampleMsg;
 use shoal_protocol::{Command, Delivery, LeaderEstimate, StateSample, VehicleState, names};
 
-use crate::ipc::{self, IpcError, Parker, Svc, WaitError, Waker};
+use crate::ipc::{self, IpcError, Parker, PubSub, Svc, WaitError, Waker};
 use crate::wait::WaitStrategy;
 
 /// Everything the agent process is started with.
@@ -17,7 +22,8 @@ use crate::wait::WaitStrategy;
 pub(crate) struct AgentNodeArgs {
     /// The agent to build (the node id comes from it).
     pub(crate) spec: AgentSpec,
-    /// The tick its scripted `agent_crash` stops it at, or K.
+    /// The tick its scripted `agent_crash` stops it at, or K
+    /// ([`alive_until`](shoal_engine::phases::alive_until) of the schedule).
     pub(crate) stop_tick: u64,
     /// This agent's vehicle's index in the plant's state list (None for the leader).
     pub(crate) vehicle_slot: Option<usize>,
@@ -79,7 +85,7 @@ pub(crate) fn run(
     args: AgentNodeArgs,
     abandoned: &dyn Fn() -> bool,
 ) -> Result<AgentEnd, AgentNodeError> {
-    let mut agent = args.spec.build();
+    let mut agent = AgentPhase::new(args.spec.clone(), args.vehicle_slot);
     run_with(
         node,
         args,
@@ -110,27 +116,8 @@ pub(crate) fn run_with(
         Some(s) => Some(ipc::subscriber(s, "deliveries subscriber")?),
         None => None,
     };
-    let commands = ipc::open_pubsub::<Command>(node, names::COMMANDS)?;
-    let commands_pub = match args.vehicle_slot {
-        Some(_) => Some(ipc::publisher(&commands, "commands publisher")?),
-        None => None,
-    };
-    let samples = ipc::open_pubsub::<SampleMsg>(node, names::SAMPLES)?;
-    let samples_pub = if args.sends_samples {
-        Some(ipc::publisher(&samples, "samples publisher")?)
-    } else {
-        None
-    };
     let mut waiter = Parker::open(node, &who, args.wait)?;
-    let mut plant = match args.vehicle_slot {
-        Some(_) => Some(Waker::open(node, names::PLANT)?),
-        None => None,
-    };
-    let mut channel = if args.sends_samples {
-        Some(Waker::open(node, names::CHANNEL)?)
-    } else {
-        None
-    };
+    let mut outbox = Outbox::open(node, &args)?;
     let hello = ipc::announce(node, shoal_protocol::lockstep::READY_AGENT, id)?;
 
     let mut inbox: Vec<Delivery> = Vec::with_capacity(64);
@@ -202,7 +189,57 @@ pub(crate) fn run_with(
         let t0 = Instant::now();
         let out = step(k, own.as_ref(), &inbox)?;
         let compute_ns = t0.elapsed().as_nanos().min(u32::MAX as u128) as u32;
-        if let (Some(p), Some(w)) = (&commands_pub, plant.as_mut()) {
+        outbox.publish(k, id, compute_ns, &out)?;
+    }
+    hello.done(waiter.rescued(), [0; 32])?;
+    waiter.linger(args.ticks, abandoned);
+    Ok(AgentEnd::Finished)
+}
+
+/// Where the agent's outputs go, each with its receiver's waker: τ_k to the plant (a vehicle's
+/// agent), its sample message to the channel (a graph node).
+struct Outbox {
+    _commands: PubSub<Command>,
+    plant: Option<(Publisher<Svc, Command, ()>, Waker)>,
+    _samples: PubSub<SampleMsg>,
+    channel: Option<(Publisher<Svc, SampleMsg, ()>, Waker)>,
+}
+
+impl Outbox {
+    fn open(node: &Node<Svc>, args: &AgentNodeArgs) -> Result<Self, IpcError> {
+        let commands = ipc::open_pubsub::<Command>(node, names::COMMANDS)?;
+        let plant = match args.vehicle_slot {
+            Some(_) => Some((
+                ipc::publisher(&commands, "commands publisher")?,
+                Waker::open(node, names::PLANT)?,
+            )),
+            None => None,
+        };
+        let samples = ipc::open_pubsub::<SampleMsg>(node, names::SAMPLES)?;
+        let channel = match args.sends_samples {
+            true => Some((
+                ipc::publisher(&samples, "samples publisher")?,
+                Waker::open(node, names::CHANNEL)?,
+            )),
+            false => None,
+        };
+        Ok(Self {
+            _commands: commands,
+            plant,
+            _samples: samples,
+            channel,
+        })
+    }
+
+    /// Publish agent `id`'s output of tick k and wake its receivers.
+    fn publish(
+        &mut self,
+        k: u64,
+        id: u32,
+        compute_ns: u32,
+        out: &AgentOutput,
+    ) -> Result<(), IpcError> {
+        if let Some((p, w)) = self.plant.as_mut() {
             p.send_copy(Command {
                 tick: k,
                 id,
@@ -213,7 +250,7 @@ pub(crate) fn run_with(
             .map_err(|e| IpcError::new("command", e))?;
             w.wake(k)?;
         }
-        if let (Some(p), Some(w)) = (&samples_pub, channel.as_mut()) {
+        if let Some((p, w)) = self.channel.as_mut() {
             let msg = SampleMsg {
                 tick: k,
                 sender: id,
@@ -223,10 +260,8 @@ pub(crate) fn run_with(
             p.send_copy(msg).map_err(|e| IpcError::new("sample", e))?;
             w.wake(k)?;
         }
+        Ok(())
     }
-    hello.done(waiter.rescued(), [0; 32])?;
-    waiter.linger(args.ticks, abandoned);
-    Ok(AgentEnd::Finished)
 }
 
 /// The sample slot of a sample message whose `triggered` is 0 (the channel ignores it).

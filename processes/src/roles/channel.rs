@@ -1,13 +1,15 @@
-//! The channel process: a thin shell around the channel core. Per tick k it publishes to every
-//! live receiver the copies that arrive by t_k, waits for every live graph agent's sample message
-//! of tick k, enqueues the samples and publishes the tick's events for the recorder.
+//! The channel process: a thin shell around the channel phase ([`ChannelPhase`] codes the
+//! tick). Per tick k it publishes to every live receiver the copies that arrive by t_k, waits for
+//! every live graph agent's sample message of tick k, enqueues the samples and publishes the
+//! tick's events for the recorder.
 
 use std::time::Duration;
 
 use iceoryx2::prelude::Node;
-use shoal_channel::{ChannelConfig, ChannelCore, ChannelError, addressed_to};
+use shoal_channel::{ChannelConfig, ChannelError};
+use shoal_engine::phases::{Admission, ChannelPhase};
 use shoal_protocol::lockstep::{Grant, SampleMsg};
-use shoal_protocol::{Delivery, Event, StateSample, names};
+use shoal_protocol::{Delivery, Event, names};
 
 use crate::ipc::{self, IpcError, Parker, RunLayout, Svc, WaitError, Waker};
 use crate::wait::WaitStrategy;
@@ -54,10 +56,8 @@ pub(crate) fn run(
         startup_deadline,
         wait,
     } = args;
-    let mut schedule = cfg.faults.clone();
-    let graph = layout.graph.clone();
-    let max_copies = graph.len().max(1) * 4;
-    let mut core = ChannelCore::new(cfg)?;
+    let max_copies = layout.graph.len().max(1) * 4;
+    let mut phase = ChannelPhase::new(cfg)?;
 
     let clock = ipc::open_pubsub::<Grant>(node, names::CLOCK)?;
     let clock_sub = ipc::subscriber(&clock, "clock subscriber")?;
@@ -92,9 +92,6 @@ pub(crate) fn run(
         },
     )?;
 
-    let mut events: Vec<Event> = Vec::with_capacity(1024);
-    let mut deliveries: Vec<Delivery> = Vec::with_capacity(1024);
-    let mut samples_buf: Vec<StateSample> = Vec::with_capacity(graph.len());
     // Sample messages that arrived for a later tick than the one being collected.
     let mut ahead: Vec<SampleMsg> = Vec::new();
     for k in 0..ticks {
@@ -105,80 +102,51 @@ pub(crate) fn run(
         }
         if live.received() < announced {
             for f in live.catch_up(announced, deadline)? {
-                core.add_fault(f)?;
-                schedule.faults.push(f);
+                phase.add_fault(f)?;
             }
         }
-        events.clear();
-        core.begin_tick(k, &mut events);
-        deliveries.clear();
-        core.deliver(k, &mut deliveries, &mut events);
+        phase.deliver(k);
         for (id, _, publisher, waker) in receivers.iter_mut() {
-            if !schedule.agent_alive(*id, k) {
+            if !phase.alive(*id) {
                 continue;
             }
-            ipc::send_slice(publisher, k, addressed_to(&deliveries, *id), "deliveries")?;
+            ipc::send_slice(publisher, k, phase.addressed_to(*id), "deliveries")?;
             waker.wake(k)?;
         }
 
-        let expected: Vec<u32> = graph
-            .iter()
-            .copied()
-            .filter(|&id| schedule.agent_alive(id, k))
-            .collect();
-        let mut done: Vec<u32> = Vec::with_capacity(expected.len());
-        samples_buf.clear();
         for m in std::mem::take(&mut ahead) {
-            take(m, k, &expected, &mut done, &mut samples_buf, &mut ahead);
+            take(&mut phase, m, &mut ahead);
         }
-        if done.len() < expected.len() {
+        if phase.missing() > 0 {
             let result = waiter.wait(k, "samples", deadline, abandoned, || {
                 while let Some(m) = samples_sub
                     .receive()
                     .map_err(|e| IpcError::new("samples", e))?
                 {
-                    take(*m, k, &expected, &mut done, &mut samples_buf, &mut ahead);
+                    take(&mut phase, *m, &mut ahead);
                 }
-                Ok(done.len() >= expected.len())
+                Ok(phase.missing() == 0)
             });
             if let Err(WaitError::Deadline { tick, secs, .. }) = result {
-                let lacking: Vec<String> = expected
-                    .iter()
-                    .filter(|id| !done.contains(id))
-                    .map(|id| id.to_string())
-                    .collect();
+                let lacking: Vec<String> = phase.lacking().map(|id| id.to_string()).collect();
                 let what = format!("sample message from agent {}", lacking.join(", agent "));
                 return Err(WaitError::Deadline { what, tick, secs }.into());
             }
             result?;
         }
-        core.send(k, &samples_buf, &mut events);
-        ipc::send_slice(&events_pub, k, &events, "channel events")?;
+        phase.send();
+        ipc::send_slice(&events_pub, k, phase.events(), "channel events")?;
     }
-    hello.done(waiter.rescued(), core.digest())?;
+    hello.done(waiter.rescued(), phase.digest())?;
     waiter.linger(ticks, abandoned);
     Ok(())
 }
 
-/// Account one sample message for the tick being collected.
-fn take(
-    m: SampleMsg,
-    k: u64,
-    expected: &[u32],
-    done: &mut Vec<u32>,
-    samples: &mut Vec<StateSample>,
-    ahead: &mut Vec<SampleMsg>,
-) {
-    if m.tick > k {
+/// Hand one sample message to the phase collecting its tick; keep it if it is for a later tick
+/// (older messages and repeats are a crashed agent's leftovers).
+fn take(phase: &mut ChannelPhase, m: SampleMsg, ahead: &mut Vec<SampleMsg>) {
+    let sample = (m.triggered != 0).then_some(&m.sample);
+    if phase.admit(m.sender, m.tick, sample) == Admission::Early {
         ahead.push(m);
-        return;
-    }
-    // Older messages are a crashed agent's leftovers.
-    if m.tick < k || !expected.contains(&m.sender) || done.contains(&m.sender) {
-        return;
-    }
-    done.push(m.sender);
-    if m.triggered != 0 {
-        samples.push(m.sample);
     }
 }

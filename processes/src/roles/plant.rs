@@ -1,17 +1,20 @@
-//! The plant process: a thin shell that moves the plant core's inputs and outputs over iceoryx2.
-//! Per tick k it waits for the orchestrator's grant, publishes every vehicle's state at t_k,
-//! collects τ_k from every live agent, steps the core and publishes the tick's record.
+//! The plant process: a thin shell that moves the plant phase's inputs and outputs over
+//! iceoryx2 ([`PlantPhase`] codes the tick). Per tick k it waits for the orchestrator's grant,
+//! publishes every vehicle's state at t_k, collects τ_k from every live agent, steps the phase
+//! and publishes the tick's record.
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::Node;
-use shoal_plant::{PlantConfig, PlantCore, PlantError};
-use shoal_protocol::lockstep::Grant;
-use shoal_protocol::{
-    AgentTelemetry, Command, Dof6, FaultSchedule, VehicleRecord, VehicleState, names,
-};
+use shoal_engine::phases::{Admission, Phase, PlantPhase, Probe};
+use shoal_plant::{PlantConfig, PlantError};
+use shoal_protocol::lockstep::{Grant, TickHeader};
+use shoal_protocol::{Command, VehicleRecord, VehicleState, names};
 
-use crate::ipc::{self, IpcError, Parker, RunLayout, Svc, WaitError, Waker};
+use crate::ipc::{self, Announcement, IpcError, LiveFaultInbox, Parker, PubSub, RunLayout, Svc};
+use crate::ipc::{WaitError, Waker};
 use crate::wait::WaitStrategy;
 
 /// Everything the plant process is started with.
@@ -44,12 +47,85 @@ pub(crate) enum PlantNodeError {
     OutOfStep(u32, u64, u64),
 }
 
-fn alive_agents_with_vehicles(schedule: &FaultSchedule, vehicles: &[u32], k: u64) -> Vec<u32> {
-    vehicles
-        .iter()
-        .copied()
-        .filter(|&v| schedule.agent_alive(v, k))
-        .collect()
+/// The plant process's ports (the services are kept open beside them).
+struct Ports {
+    _clock: PubSub<Grant>,
+    clock_sub: Subscriber<Svc, Grant, ()>,
+    _states: PubSub<[VehicleState], TickHeader>,
+    states_pub: Publisher<Svc, [VehicleState], TickHeader>,
+    _commands: PubSub<Command>,
+    commands_sub: Subscriber<Svc, Command, ()>,
+    _records: PubSub<[VehicleRecord], TickHeader>,
+    records_pub: Publisher<Svc, [VehicleRecord], TickHeader>,
+    live: LiveFaultInbox,
+    waiter: Parker,
+    /// Every agent's waker, the leader first.
+    agents: Vec<Waker>,
+    hello: Announcement,
+}
+
+impl Ports {
+    /// Open every port of a plant of `n` vehicles and announce it.
+    fn open(
+        node: &Node<Svc>,
+        layout: &RunLayout,
+        n: usize,
+        wait: WaitStrategy,
+    ) -> Result<Self, IpcError> {
+        let clock = ipc::open_pubsub::<Grant>(node, names::CLOCK)?;
+        let clock_sub = ipc::subscriber(&clock, "clock subscriber")?;
+        let states = ipc::open_ticked::<VehicleState>(node, names::STATES)?;
+        let states_pub = ipc::slice_publisher(&states, n, "states publisher")?;
+        let commands = ipc::open_pubsub::<Command>(node, names::COMMANDS)?;
+        let commands_sub = ipc::subscriber(&commands, "commands subscriber")?;
+        let records = ipc::open_ticked::<VehicleRecord>(node, names::RECORDS)?;
+        let records_pub = ipc::slice_publisher(&records, n, "records publisher")?;
+        let live = LiveFaultInbox::open(node)?;
+        let waiter = Parker::open(node, names::PLANT, wait)?;
+        let agents = layout
+            .agents
+            .iter()
+            .map(|&id| Waker::open(node, &names::agent(id)))
+            .collect::<Result<_, _>>()?;
+        let hello = ipc::announce(node, shoal_protocol::lockstep::READY_PLANT, 0)?;
+        Ok(Self {
+            _clock: clock,
+            clock_sub,
+            _states: states,
+            states_pub,
+            _commands: commands,
+            commands_sub,
+            _records: records,
+            records_pub,
+            live,
+            waiter,
+            agents,
+            hello,
+        })
+    }
+}
+
+/// Times the plant's integration ([`Phase::Plant`]) for the records' header.
+#[derive(Default)]
+struct StepClock {
+    started: Option<Instant>,
+    ns: u64,
+}
+
+impl Probe for StepClock {
+    fn enter(&mut self, phase: Phase) {
+        if phase == Phase::Plant {
+            self.started = Some(Instant::now());
+        }
+    }
+
+    fn leave(&mut self, phase: Phase) {
+        if phase == Phase::Plant
+            && let Some(t0) = self.started.take()
+        {
+            self.ns = t0.elapsed().as_nanos() as u64;
+        }
+    }
 }
 
 /// Run the plant until the state at t_K is published.
@@ -66,42 +142,19 @@ pub(crate) fn run(
         startup_deadline,
         wait,
     } = args;
-    let mut schedule = cfg.faults.clone();
-    let vehicles: Vec<u32> = cfg.vehicles.iter().map(|v| v.id).collect();
-    let mut plant = PlantCore::new(cfg)?;
-    let n = vehicles.len();
-
-    let clock = ipc::open_pubsub::<Grant>(node, names::CLOCK)?;
-    let clock_sub = ipc::subscriber(&clock, "clock subscriber")?;
-    let states = ipc::open_ticked::<VehicleState>(node, names::STATES)?;
-    let states_pub = ipc::slice_publisher(&states, n, "states publisher")?;
-    let commands = ipc::open_pubsub::<Command>(node, names::COMMANDS)?;
-    let commands_sub = ipc::subscriber(&commands, "commands subscriber")?;
-    let records = ipc::open_ticked::<VehicleRecord>(node, names::RECORDS)?;
-    let records_pub = ipc::slice_publisher(&records, n, "records publisher")?;
-    let mut live = ipc::LiveFaultInbox::open(node)?;
-    let mut announced = 0u64;
-    let mut waiter = Parker::open(node, names::PLANT, wait)?;
-    let mut agents: Vec<(u32, Waker)> = layout
-        .agents
-        .iter()
-        .map(|&id| Waker::open(node, &names::agent(id)).map(|w| (id, w)))
-        .collect::<Result<_, _>>()?;
-    let hello = ipc::announce(node, shoal_protocol::lockstep::READY_PLANT, 0)?;
-
-    let slot_of = |id: u32| vehicles.iter().position(|&v| v == id);
+    let mut phase = PlantPhase::new(cfg)?;
+    let mut ports = Ports::open(node, &layout, phase.states().len(), wait)?;
     let mut granted = 0u64;
-    let mut tau: Vec<Dof6> = vec![[0.0; 6]; n];
-    let mut tau_act: Vec<Dof6> = vec![[0.0; 6]; n];
-    let mut telemetry: Vec<AgentTelemetry> = vec![AgentTelemetry::NONE; n];
-    let mut got: Vec<bool> = vec![false; n];
-    let mut records_buf: Vec<VehicleRecord> = Vec::with_capacity(n);
+    let mut announced = 0u64;
     let mut early: Vec<Command> = Vec::new();
-    let mut agents_ns;
+    let mut clock = StepClock::default();
 
     for k in 0..ticks {
         if k >= granted {
             let limit = if k == 0 { startup_deadline } else { deadline };
+            let Ports {
+                waiter, clock_sub, ..
+            } = &mut ports;
             waiter.wait(k, "grant from the orchestrator", limit, abandoned, || {
                 while let Some(g) = clock_sub.receive().map_err(|e| IpcError::new("clock", e))? {
                     granted = granted.max(g.through);
@@ -112,125 +165,80 @@ pub(crate) fn run(
         }
         // A fault injected into the running simulation starts at a tick nobody has run yet; it
         // is announced with the grant that lets us run it.
-        if live.received() < announced {
-            for f in live.catch_up(announced, deadline)? {
-                plant.try_add_fault(f)?;
-                schedule.faults.push(f);
+        if ports.live.received() < announced {
+            for f in ports.live.catch_up(announced, deadline)? {
+                phase.add_fault(f)?;
             }
         }
-        ipc::send_slice(&states_pub, k, plant.states(), "states")?;
-        for (_, w) in agents.iter_mut() {
+        ipc::send_slice(&ports.states_pub, k, phase.states(), "states")?;
+        for w in ports.agents.iter_mut() {
             w.wake(k)?;
         }
-
-        // τ_k from every live agent; a crashed agent's vehicle holds τ = 0.
-        let expected = alive_agents_with_vehicles(&schedule, &vehicles, k);
-        for i in 0..n {
-            got[i] = false;
-            tau[i] = [0.0; 6];
-            telemetry[i] = AgentTelemetry::NONE;
-        }
-        let mut missing = expected.len();
-        agents_ns = 0;
-        for c in std::mem::take(&mut early) {
-            if c.tick == k
-                && let Some(s) = slot_of(c.id)
-                && !got[s]
-            {
-                got[s] = true;
-                tau[s] = c.tau;
-                telemetry[s] = c.telemetry;
-                agents_ns += c.compute_ns as u64;
-                missing -= 1;
-            }
-        }
-        let mut out_of_step = None;
-        if missing > 0 {
-            let result = waiter.wait(k, "commands", deadline, abandoned, || {
-                while let Some(c) = commands_sub
-                    .receive()
-                    .map_err(|e| IpcError::new("commands", e))?
-                {
-                    let c = *c;
-                    if c.tick > k {
-                        early.push(c);
-                        continue;
-                    }
-                    if c.tick < k || !expected.contains(&c.id) {
-                        // A stale command of a crashed or restarted agent: ignore it.
-                        continue;
-                    }
-                    match slot_of(c.id) {
-                        Some(s) if !got[s] => {
-                            got[s] = true;
-                            tau[s] = c.tau;
-                            telemetry[s] = c.telemetry;
-                            agents_ns += c.compute_ns as u64;
-                            missing -= 1;
-                        }
-                        Some(_) => out_of_step = Some((c.id, c.tick)),
-                        None => {}
-                    }
-                }
-                Ok(missing == 0)
-            });
-            match result {
-                Err(WaitError::Deadline { tick, secs, .. }) => {
-                    let lacking: Vec<String> = expected
-                        .iter()
-                        .filter(|&&id| slot_of(id).is_some_and(|s| !got[s]))
-                        .map(|id| id.to_string())
-                        .collect();
-                    let what = format!("command from agent {}", lacking.join(", agent "));
-                    return Err(WaitError::Deadline { what, tick, secs }.into());
-                }
-                other => other?,
-            }
-        }
-        if let Some((id, t)) = out_of_step {
-            return Err(PlantNodeError::OutOfStep(id, t, k));
-        }
-
-        records_buf.clear();
-        records_buf.extend(
-            plant
-                .states()
-                .iter()
-                .enumerate()
-                .map(|(i, s)| VehicleRecord {
-                    state: *s,
-                    tau: tau[i],
-                    tau_act: [0.0; 6],
-                    telemetry: telemetry[i],
-                }),
-        );
-        let t0 = Instant::now();
-        plant.step(&tau, &mut tau_act)?;
-        let plant_ns = t0.elapsed().as_nanos() as u64;
-        for (r, a) in records_buf.iter_mut().zip(&tau_act) {
-            r.tau_act = *a;
-        }
-        ipc::send_slice_timed(
-            &records_pub,
-            k,
-            plant_ns + agents_ns,
-            &records_buf,
-            "records",
-        )?;
+        phase.begin(k);
+        let agents_ns = collect(&mut ports, &mut phase, &mut early, k, deadline, abandoned)?;
+        let records = phase.step(&mut clock)?;
+        let ns = clock.ns + agents_ns;
+        ipc::send_slice_timed(&ports.records_pub, k, ns, records, "records")?;
     }
     // The final state at t_K closes the recording.
-    let final_records: Vec<VehicleRecord> = plant
-        .states()
-        .iter()
-        .map(|s| VehicleRecord {
-            state: *s,
-            tau: [0.0; 6],
-            tau_act: [0.0; 6],
-            telemetry: AgentTelemetry::NONE,
-        })
-        .collect();
-    ipc::send_slice(&records_pub, ticks, &final_records, "records")?;
-    hello.done(waiter.rescued(), [0; 32])?;
-    waiter.linger(ticks, abandoned);
+    ipc::send_slice(&ports.records_pub, ticks, phase.final_records(), "records")?;
+    ports.hello.done(ports.waiter.rescued(), [0; 32])?;
+    ports.waiter.linger(ticks, abandoned);
     Ok(())
+}
+
+/// τ_k from every live agent into the phase (begun at k): the commands that came early first,
+/// then the wait for the rest; a crashed agent's vehicle holds τ = 0. Returns the agents'
+/// compute time.
+fn collect(
+    ports: &mut Ports,
+    phase: &mut PlantPhase,
+    early: &mut Vec<Command>,
+    k: u64,
+    deadline: Duration,
+    abandoned: &dyn Fn() -> bool,
+) -> Result<u64, PlantNodeError> {
+    let mut agents_ns = 0u64;
+    for c in early.drain(..) {
+        // Kept for tick k only; a repeat is ignored here.
+        if c.tick == k && phase.admit(c.id, c.tick, &c.tau, &c.telemetry) == Admission::Admitted {
+            agents_ns += c.compute_ns as u64;
+        }
+    }
+    if phase.missing() == 0 {
+        return Ok(agents_ns);
+    }
+    let mut out_of_step = None;
+    let Ports {
+        waiter,
+        commands_sub,
+        ..
+    } = ports;
+    let result = waiter.wait(k, "commands", deadline, abandoned, || {
+        while let Some(c) = commands_sub
+            .receive()
+            .map_err(|e| IpcError::new("commands", e))?
+        {
+            match phase.admit(c.id, c.tick, &c.tau, &c.telemetry) {
+                Admission::Admitted => agents_ns += c.compute_ns as u64,
+                Admission::Early => early.push(*c),
+                Admission::Repeated => out_of_step = Some((c.id, c.tick)),
+                // A stale command of a crashed or restarted agent: ignore it.
+                Admission::Stale => {}
+            }
+        }
+        Ok(phase.missing() == 0)
+    });
+    match result {
+        Err(WaitError::Deadline { tick, secs, .. }) => {
+            let lacking: Vec<String> = phase.lacking().map(|id| id.to_string()).collect();
+            let what = format!("command from agent {}", lacking.join(", agent "));
+            return Err(WaitError::Deadline { what, tick, secs }.into());
+        }
+        other => other?,
+    }
+    match out_of_step {
+        Some((id, t)) => Err(PlantNodeError::OutOfStep(id, t, k)),
+        None => Ok(agents_ns),
+    }
 }
