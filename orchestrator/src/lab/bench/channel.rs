@@ -28,7 +28,8 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow};
 use serde::Serialize;
 use shoal_channel::ChannelCore;
-use shoal_protocol::{Delivery, Event, LeaderEstimate, StateSample};
+use shoal_engine::phases::ChannelPhase;
+use shoal_protocol::{LeaderEstimate, StateSample};
 
 use super::lockstep::{Load, LoadMeter, TempRuns, inline_once, leftover_shm, process_once};
 use super::swarm::{self, Graph, SwarmSpec, Trigger};
@@ -173,7 +174,8 @@ struct CoreRun {
     violations: u64,
 }
 
-/// Drive a channel core as the channel process does; time `ticks` ticks after `warmup`.
+/// Drive the channel phase (its core) as the channel process does; time `ticks` ticks after
+/// `warmup`.
 fn core_once(
     plan: &RunPlan,
     pattern: Pattern,
@@ -182,13 +184,10 @@ fn core_once(
     hist: &mut hdrhistogram::Histogram<u64>,
     stop: &Stop,
 ) -> Result<CoreRun> {
-    let mut core = ChannelCore::new(plan.channel.clone()).context("channel core")?;
+    let mut phase = ChannelPhase::new(plan.channel.clone()).context("channel core")?;
     let senders: Vec<u32> = plan.channel.nodes.iter().map(|n| n.id).collect();
     let receivers: Vec<u32> = senders.iter().copied().filter(|&id| id != 0).collect();
     let mut seq = vec![0u64; senders.len()];
-    let mut events: Vec<Event> = Vec::with_capacity(4096);
-    let mut deliveries: Vec<Delivery> = Vec::with_capacity(4096);
-    let mut samples: Vec<StateSample> = Vec::with_capacity(senders.len());
     let dt = plan.dt;
     let mut run = CoreRun {
         seconds: 0.0,
@@ -209,27 +208,24 @@ fn core_once(
             return Err(Interrupted.into());
         }
         if k == warmup {
-            let c = core.counters();
+            let c = phase.core().counters();
             base = (c.copies, c.deliveries, c.samples);
         }
-        samples.clear();
         for (i, &id) in senders.iter().enumerate() {
-            let phase = match pattern {
+            let phase_ticks = match pattern {
                 Pattern::Idle => break,
                 Pattern::InPhase => 0,
                 Pattern::Staggered => i as u64 % PERIOD_TICKS,
             };
-            if (k + phase).is_multiple_of(PERIOD_TICKS) {
-                samples.push(sample(id, seq[i], k as f64 * dt));
+            if (k + phase_ticks).is_multiple_of(PERIOD_TICKS) {
+                phase.push(sample(id, seq[i], k as f64 * dt));
                 seq[i] += 1;
             }
         }
         let t0 = Instant::now();
-        events.clear();
-        core.begin_tick(k, &mut events);
-        deliveries.clear();
-        core.deliver(k, &mut deliveries, &mut events);
+        phase.deliver(k);
         let ts = Instant::now();
+        let deliveries = phase.deliveries_mut();
         deliveries.sort_by_key(|d| d.to);
         for &id in &receivers {
             let lo = deliveries.partition_point(|d| d.to < id);
@@ -237,7 +233,7 @@ fn core_once(
             sink = sink.wrapping_add(hi - lo);
         }
         let t1 = Instant::now();
-        core.send(k, &samples, &mut events);
+        phase.send();
         let t2 = Instant::now();
         if k >= warmup {
             let ns = t2.duration_since(t0).as_nanos() as u64;
@@ -246,11 +242,11 @@ fn core_once(
             run.deliver_ns += ts.duration_since(t0).as_nanos() as f64;
             run.sort_ns += t1.duration_since(ts).as_nanos() as f64;
             run.send_ns += t2.duration_since(t1).as_nanos() as f64;
-            run.peak = run.peak.max(core.queued());
+            run.peak = run.peak.max(phase.core().queued());
         }
     }
     std::hint::black_box(sink);
-    let c = core.counters();
+    let c = phase.core().counters();
     run.copies = c.copies - base.0;
     run.deliveries = c.deliveries - base.1;
     run.samples = c.samples - base.2;
