@@ -58,3 +58,6 @@ pub enum Admission {
     /// From a node already heard from at this tick.
     Repeated,
 }
+
+#[cfg(test)]
+mod tests;
