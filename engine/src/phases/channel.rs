@@ -37,7 +37,7 @@ impl ChannelPhase {
         let core = ChannelCore::new(cfg)?;
         Ok(Self {
             core,
-            nodes: RollCall::new(ids, &schedule),
+            nodes: RollCall::new(ids),
             schedule,
             events: Vec::with_capacity(1024),
             deliveries: Vec::with_capacity(1024),

@@ -38,7 +38,7 @@ impl PlantPhase {
         let core = PlantCore::new(cfg)?;
         Ok(Self {
             core,
-            agents: RollCall::new(ids, &schedule),
+            agents: RollCall::new(ids),
             schedule,
             tau: vec![[0.0; 6]; n],
             tau_act: vec![[0.0; 6]; n],

@@ -16,9 +16,12 @@ pub(super) struct RollCall {
     heard: Vec<bool>,
     /// Expected nodes not heard from yet.
     missing: usize,
-    /// Whether the schedule has any agent crash or restart (without one every node is always
-    /// expected and the schedule need not be walked).
-    agent_faults: bool,
+    /// Expected nodes at the tick begun last.
+    expected_count: usize,
+    /// `expected` holds for ticks `valid.0..valid.1`: who runs changes only at the start or end
+    /// tick of an agent crash or restart, so it is recomputed only when the tick leaves that
+    /// window or a fault is added (`valid` is empty then).
+    valid: (u64, u64),
     /// The tick begun last.
     k: u64,
 }
@@ -32,21 +35,24 @@ fn is_agent_fault(f: &ScheduledFault) -> bool {
 
 impl RollCall {
     /// A roll call over `ids`; nobody is expected before the first [`RollCall::begin`].
-    pub(super) fn new(ids: Vec<u32>, schedule: &FaultSchedule) -> Self {
+    pub(super) fn new(ids: Vec<u32>) -> Self {
         let n = ids.len();
         Self {
             ids,
             expected: vec![false; n],
             heard: vec![false; n],
             missing: 0,
-            agent_faults: schedule.faults.iter().any(is_agent_fault),
+            expected_count: 0,
+            valid: (0, 0),
             k: 0,
         }
     }
 
     /// A fault added to the schedule the roll call is taken from.
     pub(super) fn note_fault(&mut self, f: &ScheduledFault) {
-        self.agent_faults |= is_agent_fault(f);
+        if is_agent_fault(f) {
+            self.valid = (0, 0);
+        }
     }
 
     /// The nodes, in the owner's order.
@@ -58,15 +64,26 @@ impl RollCall {
     pub(super) fn begin(&mut self, schedule: &FaultSchedule, k: u64) {
         self.k = k;
         self.heard.fill(false);
-        if self.agent_faults {
-            for (e, &id) in self.expected.iter_mut().zip(&self.ids) {
-                *e = schedule.agent_alive(id, k);
-            }
-            self.missing = self.expected.iter().filter(|&&e| e).count();
-        } else {
-            self.expected.fill(true);
-            self.missing = self.ids.len();
+        if !(self.valid.0..self.valid.1).contains(&k) {
+            self.recompute(schedule, k);
         }
+        self.missing = self.expected_count;
+    }
+
+    fn recompute(&mut self, schedule: &FaultSchedule, k: u64) {
+        for (e, &id) in self.expected.iter_mut().zip(&self.ids) {
+            *e = schedule.agent_alive(id, k);
+        }
+        self.expected_count = self.expected.iter().filter(|&&e| e).count();
+        let next = schedule
+            .faults
+            .iter()
+            .filter(|f| is_agent_fault(f))
+            .flat_map(|f| [Some(f.start_tick), f.end_tick])
+            .flatten()
+            .filter(|&t| t > k)
+            .min();
+        self.valid = (k, next.unwrap_or(u64::MAX));
     }
 
     /// The tick begun last.

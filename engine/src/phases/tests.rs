@@ -286,6 +286,11 @@ fn a_vehicle_not_heard_from_holds_zero_tau_and_is_named_lacking() {
 fn live_faults_change_whose_commands_are_expected_and_what_the_actuators_give() {
     let p = plan(10, Vec::new());
     let mut plant = PlantPhase::new(p.plant.clone()).unwrap();
+    // Tick 0 is stepped before the faults come.
+    plant.begin(0);
+    assert_eq!(plant.missing(), 2);
+    plant.admit(2, 0, &PUSH, &AgentTelemetry::NONE);
+    assert_eq!(plant.step(&mut ()).unwrap()[1].tau_act, PUSH);
     plant.add_fault(crash(0, 1, 2, None)).unwrap();
     let stuck = FaultAction::Stuck {
         vehicle: 2,
@@ -299,7 +304,7 @@ fn live_faults_change_whose_commands_are_expected_and_what_the_actuators_give() 
         value: 1.0,
     };
     assert!(plant.add_fault(fault(2, 2, None, bad)).is_err());
-    for k in 0..3 {
+    for k in 1..4 {
         plant.begin(k);
         assert_eq!(plant.missing(), if k < 2 { 2 } else { 1 }, "tick {k}");
         plant.admit(2, k, &PUSH, &AgentTelemetry::NONE);
