@@ -98,7 +98,11 @@ impl<'p> Lockstep<'p> {
             let out = agent.step(k, own, self.channel.addressed_to(id));
             probe.leave(Phase::Agent);
             let out = out?;
-            self.channel.admit(id, k, out.sample.as_ref());
+            // The agents stepped here are the ones that run at k: their samples need none of
+            // the collection's bookkeeping (a sender outside the graph is ignored by the send).
+            if let Some(s) = out.sample {
+                self.channel.push(s);
+            }
             if let Some(v) = agent.vehicle_slot() {
                 self.plant.admit_slot(v, k, &out.tau, &out.telemetry);
             }

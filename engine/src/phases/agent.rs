@@ -34,11 +34,13 @@ impl AgentPhase {
     }
 
     /// The node id.
+    #[inline]
     pub fn id(&self) -> u32 {
         self.spec.id()
     }
 
     /// The node's vehicle's plant slot (None for the leader).
+    #[inline]
     pub fn vehicle_slot(&self) -> Option<usize> {
         self.vehicle
     }
@@ -50,12 +52,14 @@ impl AgentPhase {
 
     /// Tick k per `schedule`: the agent is dropped while it is down and built fresh when it runs
     /// again. Returns whether it runs at k.
+    #[inline]
     pub fn begin(&mut self, schedule: &FaultSchedule, k: u64) -> bool {
         self.set_alive(schedule.agent_alive(self.id(), k))
     }
 
     /// [`AgentPhase::begin`] with the decision made elsewhere (a process whose run window says
     /// it): down drops the agent, up after down builds a fresh one. Returns `alive`.
+    #[inline]
     pub fn set_alive(&mut self, alive: bool) -> bool {
         if !alive {
             self.agent = None;
@@ -68,6 +72,7 @@ impl AgentPhase {
     /// Step 3 at tick k: `own` is the vehicle's state at t_k (None for the leader),
     /// `deliveries` the copies delivered to this node at the tick. A down agent emits τ = 0, no
     /// sample and telemetry NONE.
+    #[inline]
     pub fn step(
         &mut self,
         k: u64,
@@ -81,6 +86,7 @@ impl AgentPhase {
     }
 
     /// The node's own state in the plant's `states` (None for the leader).
+    #[inline]
     pub fn own_state<'s>(&self, states: &'s [VehicleState]) -> Option<&'s VehicleState> {
         self.vehicle.and_then(|v| states.get(v))
     }

@@ -90,12 +90,14 @@ impl ChannelPhase {
     }
 
     /// The copies delivered to node `id` at the tick.
+    #[inline]
     pub fn addressed_to(&self, id: u32) -> &[Delivery] {
         addressed_to(&self.deliveries, id)
     }
 
     /// Whether node `id` is a graph node whose agent runs at the tick (a receiver that is down
     /// gets no deliveries: the core drops its copies).
+    #[inline]
     pub fn alive(&self, id: u32) -> bool {
         self.index(id).is_some_and(|i| self.nodes.expected(i))
     }
@@ -107,6 +109,7 @@ impl ChannelPhase {
     /// The sample message of node `sender` for tick `tick` (`sample`: what it triggered, if
     /// anything): counted and its sample kept for the send if it is for the tick delivered last,
     /// the sender is a graph node expected at the tick and was not heard from yet.
+    #[inline]
     pub fn admit(&mut self, sender: u32, tick: u64, sample: Option<&StateSample>) -> Admission {
         let i = self.index(sender);
         let a = self.nodes.admit(i, tick);
@@ -121,11 +124,13 @@ impl ChannelPhase {
     /// A sample for the coming send without the collection's bookkeeping, for a driver that
     /// makes the samples itself (the channel bench); it may come before
     /// [`ChannelPhase::deliver`] of its tick.
+    #[inline]
     pub fn push(&mut self, sample: StateSample) {
         self.samples.push(sample);
     }
 
     /// Expected graph nodes not heard from yet at the tick.
+    #[inline]
     pub fn missing(&self) -> usize {
         self.nodes.missing()
     }

@@ -48,6 +48,7 @@ impl PlantPhase {
     }
 
     /// The states at t_k, k = [`PlantPhase::tick`] (t_K once the last tick was stepped).
+    #[inline]
     pub fn states(&self) -> &[VehicleState] {
         self.core.states()
     }
@@ -80,6 +81,7 @@ impl PlantPhase {
     /// Start collecting τ_k (k = [`PlantPhase::tick`]): every vehicle holds τ = 0 and telemetry
     /// NONE until its agent's command is admitted; the vehicles whose agent runs at k are
     /// expected.
+    #[inline]
     pub fn begin(&mut self, k: u64) {
         debug_assert_eq!(k, self.core.tick(), "begin(k) at the plant's tick");
         self.agents.begin(&self.schedule, k);
@@ -89,6 +91,7 @@ impl PlantPhase {
 
     /// The command of vehicle `id` for tick `tick`: taken if it is for the tick begun, the
     /// vehicle's agent is expected and was not heard from yet.
+    #[inline]
     pub fn admit(
         &mut self,
         id: u32,
@@ -101,6 +104,7 @@ impl PlantPhase {
     }
 
     /// [`PlantPhase::admit`] for the vehicle in plant slot `slot` (a driver that knows it).
+    #[inline]
     pub fn admit_slot(
         &mut self,
         slot: usize,
@@ -111,6 +115,7 @@ impl PlantPhase {
         self.take(Some(slot), tick, tau, telemetry)
     }
 
+    #[inline]
     fn take(
         &mut self,
         slot: Option<usize>,
@@ -129,6 +134,7 @@ impl PlantPhase {
     }
 
     /// Expected commands not admitted yet.
+    #[inline]
     pub fn missing(&self) -> usize {
         self.agents.missing()
     }

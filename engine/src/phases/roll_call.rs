@@ -61,6 +61,7 @@ impl RollCall {
     }
 
     /// Start the roll call of tick k: every node whose agent runs at k, none heard from.
+    #[inline]
     pub(super) fn begin(&mut self, schedule: &FaultSchedule, k: u64) {
         self.k = k;
         self.heard.fill(false);
@@ -92,12 +93,14 @@ impl RollCall {
     }
 
     /// Whether node index `i` is expected at the current tick.
+    #[inline]
     pub(super) fn expected(&self, i: usize) -> bool {
         self.expected.get(i).copied().unwrap_or(false)
     }
 
     /// A message of node index `i` (None: not a node of the roll call) for tick `tick`; marks
     /// the node heard when it is admitted.
+    #[inline]
     pub(super) fn admit(&mut self, i: Option<usize>, tick: u64) -> Admission {
         if tick > self.k {
             return Admission::Early;
@@ -114,6 +117,7 @@ impl RollCall {
     }
 
     /// Expected nodes not heard from yet.
+    #[inline]
     pub(super) fn missing(&self) -> usize {
         self.missing
     }
