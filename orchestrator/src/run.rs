@@ -45,12 +45,20 @@ impl EngineKind {
 /// Everything `shoal run` was asked for, after parsing.
 #[derive(Debug, Clone)]
 pub struct RunRequest {
+    /// The resolved scenario, after `--seed`, `--duration` and `--faults`.
     pub scenario: Scenario,
+    /// `--engine`.
     pub engine: EngineKind,
+    /// `--pace` (process engine).
     pub pace: Pace,
+    /// `--out`: the run folder; `runs/<scenario>-<run id>/` when `None`.
     pub out: Option<PathBuf>,
+    /// `--force`: write into a non-empty `--out` folder.
     pub force: bool,
+    /// `--quiet`: no progress bar.
     pub quiet: bool,
+    /// What `--duration` changed and what looked implausible before the run
+    /// (`checks::before_run`): printed before the run, and the first of metrics.json's `notes`.
     pub notes: Vec<String>,
     /// Write the figures and report.html at the end.
     pub report: bool,

@@ -8,10 +8,15 @@ use crate::metrics::Metrics;
 /// One column of the paper's Table 2.
 #[derive(Debug, Clone, Copy)]
 pub struct PaperColumn {
+    /// The follower's name in Shoal's paper scenario.
     pub name: &'static str,
+    /// RMSE of the formation error, m.
     pub rmse_m: f64,
+    /// MAE of the formation error, m.
     pub mae_m: f64,
+    /// Samples sent.
     pub triggers: u64,
+    /// Mission length / triggers, s.
     pub mean_interval_s: f64,
 }
 

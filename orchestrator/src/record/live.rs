@@ -36,11 +36,15 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 /// Why the live server could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
+    /// The server's tokio runtime could not be built.
     #[error("live view: cannot start its runtime: {0}")]
     Runtime(#[source] std::io::Error),
+    /// The WebSocket server could not listen.
     #[error("live view: cannot listen on {addr}: {err}")]
     Bind {
+        /// The address asked for.
         addr: SocketAddr,
+        /// The SDK's error.
         #[source]
         err: foxglove::FoxgloveError,
     },

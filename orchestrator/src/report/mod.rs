@@ -22,35 +22,70 @@ use figures::Ctx;
 /// Why a report could not be made. Each is one line naming the file and what is wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
+    /// The run folder is not a directory.
     #[error("{}: not a run folder (no such directory)", path.display())]
-    NotADir { path: PathBuf },
+    NotADir {
+        /// The folder given.
+        path: PathBuf,
+    },
+    /// A file every run folder holds is not there.
     #[error(
         "{}: missing (a run folder holds metrics.json, scenario.resolved.toml, trajectory.csv and events.csv)",
         path.display()
     )]
-    Missing { path: PathBuf },
-    #[error("{}: {err}", path.display())]
-    Io { path: PathBuf, err: std::io::Error },
-    #[error("{}: {msg}", path.display())]
-    Parse { path: PathBuf, msg: String },
-    /// The scenario loader's own one-line error (it names the file, line and key).
-    #[error("{msg}")]
-    Scenario { msg: String },
-    #[error("{}:{line}: {msg}", path.display())]
-    Csv {
+    Missing {
+        /// The file looked for.
         path: PathBuf,
-        line: usize,
+    },
+    /// A file could not be read or written.
+    #[error("{}: {err}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the system said.
+        err: std::io::Error,
+    },
+    /// metrics.json does not parse.
+    #[error("{}: {msg}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
         msg: String,
     },
+    /// The scenario loader's own one-line error (it names the file, line and key).
+    #[error("{msg}")]
+    Scenario {
+        /// That line.
+        msg: String,
+    },
+    /// A line of trajectory.csv or events.csv does not read.
+    #[error("{}:{line}: {msg}", path.display())]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// Its 1-based line.
+        line: usize,
+        /// What is wrong with it.
+        msg: String,
+    },
+    /// The bundled font could not be registered with plotters.
     #[error(transparent)]
     Font(#[from] crate::font::FontError),
+    /// plotters failed on a figure.
     #[error("{}: drawing failed: {msg}", path.display())]
-    Draw { path: PathBuf, msg: String },
+    Draw {
+        /// The figure's file.
+        path: PathBuf,
+        /// plotters' error.
+        msg: String,
+    },
 }
 
 /// What [`write_report`] wrote.
 #[derive(Debug, Clone)]
 pub struct ReportSummary {
+    /// The page, `report.html` in the run folder.
     pub html: PathBuf,
     /// Every PNG and SVG under `figures/`.
     pub figures: Vec<PathBuf>,
