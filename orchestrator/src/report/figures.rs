@@ -3,6 +3,7 @@
 //! styles, the faults that fired, the time axis and the decimation budget.
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use shoal_protocol::{FaultAction, FaultQuantity};
@@ -235,13 +236,6 @@ impl<'a> Ctx<'a> {
                 label: Some(f.short.clone()),
             })
             .collect()
-    }
-
-    fn name_of(&self, id: u32) -> String {
-        self.vehicles
-            .iter()
-            .find(|v| v.id == id)
-            .map_or_else(|| format!("node {id}"), |v| v.name.clone())
     }
 }
 
@@ -744,6 +738,114 @@ fn dashed_black() -> LineStyle {
     LineStyle::solid(BLACK, 2).with_dash(Dash::Dashed)
 }
 
+/// The channels Figure 9 follows.
+struct Picks {
+    /// The faults' (vehicle, channel) pairs, in the order they fired: panel (d) shows these.
+    faulted: Vec<(u32, usize)>,
+    /// The faulted pairs, then the ones whose λ̂ strays furthest from 1, up to [`MAX_PICKS`]
+    /// (the first followers' surge when there are none): panel (a) shows these.
+    shown: Vec<(u32, usize)>,
+}
+
+impl Picks {
+    fn of(ctx: &Ctx) -> Self {
+        let mut shown: Vec<(u32, usize)> = Vec::new();
+        for f in &ctx.faults {
+            if let (Some(id), Some(c)) = (f.target, f.channel)
+                && !shown.contains(&(id, c))
+            {
+                shown.push((id, c));
+            }
+        }
+        let faulted = shown.clone();
+        let mut straying: Vec<(f64, u32, usize)> = Vec::new();
+        for v in ctx.followers() {
+            let Some(s) = v.series else { continue };
+            for c in 0..6 {
+                let lowest = s
+                    .rows
+                    .iter()
+                    .map(|r| r[LAMBDA + c])
+                    .filter(|x| x.is_finite())
+                    .fold(f64::INFINITY, f64::min);
+                if lowest.is_finite() && lowest < 0.99 && !shown.contains(&(v.id, c)) {
+                    straying.push((lowest, v.id, c));
+                }
+            }
+        }
+        straying.sort_by(|a, b| a.0.total_cmp(&b.0));
+        shown.extend(straying.iter().map(|&(_, id, c)| (id, c)));
+        shown.truncate(MAX_PICKS);
+        if shown.is_empty() {
+            shown.extend(ctx.followers().take(MAX_PICKS).map(|v| (v.id, 0)));
+        }
+        Self { faulted, shown }
+    }
+
+    /// A vehicle keeps its colour; its second and third channels are dashed and dotted.
+    fn style(&self, ctx: &Ctx, id: u32, c: usize) -> LineStyle {
+        let color = ctx
+            .vehicles
+            .iter()
+            .find(|v| v.id == id)
+            .map_or(GREY, |v| v.style.color);
+        let nth = self
+            .shown
+            .iter()
+            .take_while(|&&p| p != (id, c))
+            .filter(|p| p.0 == id)
+            .count();
+        let dash = [Dash::Solid, Dash::Dashed, Dash::Dotted][nth % 3];
+        LineStyle::solid(color, 2).with_dash(dash)
+    }
+}
+
+/// The estimate of each of `channels`, λ̂ (`of_lambda`) or b̂, each followed by its true value
+/// dashed black where a fault sets one.
+fn estimate_lines(
+    ctx: &Ctx,
+    picks: &Picks,
+    channels: &[(u32, usize)],
+    of_lambda: bool,
+) -> Vec<Line> {
+    let (slot, symbol) = if of_lambda {
+        (LAMBDA, "λ")
+    } else {
+        (BHAT, "b")
+    };
+    let mut lines: Vec<Line> = Vec::new();
+    for &(id, c) in channels {
+        let Some(v) = ctx.vehicles.iter().find(|v| v.id == id) else {
+            continue;
+        };
+        let Some(s) = v.series else { continue };
+        let pts = s.points(slot + c);
+        if pts.is_empty() {
+            continue;
+        }
+        let label = if of_lambda {
+            format!("{} {}", v.name, FULL_CHANNEL[c])
+        } else {
+            format!("{} {} ({})", v.name, FULL_CHANNEL[c], force_unit(c))
+        };
+        lines.push(Line {
+            label: Some(label),
+            points: decimate(&pts, ctx.buckets),
+            style: picks.style(ctx, id, c),
+            markers: false,
+        });
+        if let Some(tp) = truth(ctx, id, c, of_lambda) {
+            lines.push(Line {
+                label: Some(format!("true {symbol} of {} {}", v.name, FULL_CHANNEL[c])),
+                points: tp,
+                style: dashed_black(),
+                markers: false,
+            });
+        }
+    }
+    lines
+}
+
 /// Figure 9: λ̂ of the faulted (and any straying) channels with their true values, ‖Ŵ‖ and ‖b̂‖
 /// per follower, and b̂ of the faulted channels with their true bias. (Figure text avoids
 /// combining accents: plotters' glyph placement drops their negative bearing.)
@@ -760,108 +862,66 @@ where
     let root = legend_strip(&root, &ctx.legend(true, false))?;
     let cells = root.split_evenly((2, 2));
     let vlines = ctx.fault_lines();
+    let picks = Picks::of(ctx);
+    fig9_lambda(ctx, &cells[0], &picks, &vlines)?;
+    fig9_weights(ctx, &cells[1], &vlines)?;
+    fig9_bias_norm(ctx, &cells[2], &vlines)?;
+    fig9_bias(ctx, &cells[3], &picks, &vlines)
+}
 
-    // (a) λ̂: faulted channels first, then the channels that stray furthest from 1.
-    let mut picks: Vec<(u32, usize)> = Vec::new();
-    for f in &ctx.faults {
-        if let (Some(id), Some(c)) = (f.target, f.channel)
-            && !picks.contains(&(id, c))
-        {
-            picks.push((id, c));
-        }
-    }
-    let faulted = picks.clone();
-    let mut straying: Vec<(f64, u32, usize)> = Vec::new();
-    for v in ctx.followers() {
-        let Some(s) = v.series else { continue };
-        for c in 0..6 {
-            let lowest = s
-                .rows
-                .iter()
-                .map(|r| r[LAMBDA + c])
-                .filter(|x| x.is_finite())
-                .fold(f64::INFINITY, f64::min);
-            if lowest.is_finite() && lowest < 0.99 && !picks.contains(&(v.id, c)) {
-                straying.push((lowest, v.id, c));
-            }
-        }
-    }
-    straying.sort_by(|a, b| a.0.total_cmp(&b.0));
-    picks.extend(straying.iter().map(|&(_, id, c)| (id, c)));
-    picks.truncate(MAX_PICKS);
-    if picks.is_empty() {
-        picks.extend(ctx.followers().take(MAX_PICKS).map(|v| (v.id, 0)));
-    }
-    // A vehicle keeps its colour; its second and third channels are dashed and dotted.
-    let style_of = |id: u32, c: usize| {
-        let color = ctx
-            .vehicles
-            .iter()
-            .find(|v| v.id == id)
-            .map_or(GREY, |v| v.style.color);
-        let nth = picks
-            .iter()
-            .take_while(|&&p| p != (id, c))
-            .filter(|p| p.0 == id)
-            .count();
-        let dash = [Dash::Solid, Dash::Dashed, Dash::Dotted][nth % 3];
-        LineStyle::solid(color, 2).with_dash(dash)
-    };
-    let mut lam: Vec<Line> = Vec::new();
-    for &(id, c) in &picks {
-        let Some(s) = ctx
-            .vehicles
-            .iter()
-            .find(|v| v.id == id)
-            .and_then(|v| v.series)
-        else {
-            continue;
-        };
-        let pts = s.points(LAMBDA + c);
-        if pts.is_empty() {
-            continue;
-        }
-        lam.push(Line {
-            label: Some(format!("{} {}", ctx.name_of(id), FULL_CHANNEL[c])),
-            points: decimate(&pts, ctx.buckets),
-            style: style_of(id, c),
-            markers: false,
-        });
-        if let Some(tp) = truth(ctx, id, c, true) {
-            lam.push(Line {
-                label: Some(format!("true λ of {} {}", ctx.name_of(id), FULL_CHANNEL[c])),
-                points: tp,
-                style: dashed_black(),
-                markers: false,
-            });
-        }
-    }
+/// Figure 9 (a): λ̂ of the faulted channels first, then of the channels that stray furthest
+/// from 1.
+fn fig9_lambda<DB>(
+    ctx: &Ctx,
+    area: &DrawingArea<DB, Shift>,
+    picks: &Picks,
+    vlines: &[VLine],
+) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let lam = estimate_lines(ctx, picks, &picks.shown, true);
     let (lo, _) = span(lam.iter().flat_map(|l| l.points.iter().map(|p| p.1)), 0.05);
-    let title = if faulted.is_empty() {
-        "(a) effectiveness estimate λ: the channels furthest from 1".to_string()
+    let title = if picks.faulted.is_empty() {
+        "(a) effectiveness estimate λ: the channels furthest from 1"
     } else {
-        "(a) effectiveness estimate λ: faulted channels, then any straying".to_string()
+        "(a) effectiveness estimate λ: faulted channels, then any straying"
     };
-    let mut p = ctx.panel(&title, "λ estimate", (lo.min(0.95), 1.02), &lam, &vlines);
+    let mut p = ctx.panel(title, "λ estimate", (lo.min(0.95), 1.02), &lam, vlines);
     p.legend = Some(SeriesLabelPosition::LowerLeft);
-    panel(&cells[0], &p)?;
+    panel(area, &p)
+}
 
+/// Figure 9 (b): ‖Ŵ‖ per follower.
+fn fig9_weights<DB>(ctx: &Ctx, area: &DrawingArea<DB, Shift>, vlines: &[VLine]) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
     let w: Vec<Line> = ctx
         .followers()
         .filter_map(|v| ctx.line(v, W_HAT, &|y| y))
         .collect();
     let y = span(w.iter().flat_map(|l| l.points.iter().map(|p| p.1)), 0.08);
     panel(
-        &cells[1],
+        area,
         &ctx.panel(
             "(b) RBFNN weight norm ‖Ŵ‖ per follower",
             "‖Ŵ‖",
             (y.0.max(0.0), y.1),
             &w,
-            &vlines,
+            vlines,
         ),
-    )?;
+    )
+}
 
+/// Figure 9 (c): ‖b̂‖ over the six channels, per follower.
+fn fig9_bias_norm<DB>(ctx: &Ctx, area: &DrawingArea<DB, Shift>, vlines: &[VLine]) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
     let bnorm: Vec<Line> = ctx
         .followers()
         .filter_map(|v| {
@@ -892,42 +952,24 @@ where
         "‖b estimate‖",
         (y.0.max(0.0), y.1),
         &bnorm,
-        &vlines,
+        vlines,
     );
     p.note = note;
-    panel(&cells[2], &p)?;
+    panel(area, &p)
+}
 
-    // (d) b̂ of the faulted channels (bias identification), true bias dashed.
-    let mut bl: Vec<Line> = Vec::new();
-    for &(id, c) in &faulted {
-        let Some(v) = ctx.vehicles.iter().find(|v| v.id == id) else {
-            continue;
-        };
-        let Some(s) = v.series else { continue };
-        let pts = s.points(BHAT + c);
-        if pts.is_empty() {
-            continue;
-        }
-        bl.push(Line {
-            label: Some(format!(
-                "{} {} ({})",
-                v.name,
-                FULL_CHANNEL[c],
-                force_unit(c)
-            )),
-            points: decimate(&pts, ctx.buckets),
-            style: style_of(id, c),
-            markers: false,
-        });
-        if let Some(tp) = truth(ctx, id, c, false) {
-            bl.push(Line {
-                label: Some(format!("true b of {} {}", v.name, FULL_CHANNEL[c])),
-                points: tp,
-                style: dashed_black(),
-                markers: false,
-            });
-        }
-    }
+/// Figure 9 (d): b̂ of the faulted channels (bias identification), the true bias dashed.
+fn fig9_bias<DB>(
+    ctx: &Ctx,
+    area: &DrawingArea<DB, Shift>,
+    picks: &Picks,
+    vlines: &[VLine],
+) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let bl = estimate_lines(ctx, picks, &picks.faulted, false);
     let (y, note) = robust_span(&bl, ctx.t, 0.1, "");
     let (y, note) = at_least(y, MIN_FORCE_SPAN, "N or N·m", note);
     let mut p = ctx.panel(
@@ -935,7 +977,7 @@ where
         "b estimate (N or N·m)",
         y,
         &bl,
-        &vlines,
+        vlines,
     );
     p.note = if bl.is_empty() {
         Some("no actuator fault in this run".to_string())
@@ -943,8 +985,7 @@ where
         note
     };
     p.legend = Some(SeriesLabelPosition::UpperLeft);
-    panel(&cells[3], &p)?;
-    Ok(())
+    panel(area, &p)
 }
 
 /// Instants at which Figure 4 draws the formation: the start, three in between and the end.
@@ -976,6 +1017,83 @@ type Point3 = (f64, f64, f64);
 /// Formation polygons are drawn for up to this many followers; beyond, only markers.
 const MAX_POLYGON: usize = 12;
 
+/// What Figure 4's three views share: every track, the ranges over them, and the formation at
+/// five instants.
+struct Scene<'a> {
+    /// Each node's track as (x, −z, y), decimated by time.
+    tracks: Vec<(&'a Vehicle<'a>, Vec<Point3>)>,
+    xr: (f64, f64),
+    yr: (f64, f64),
+    /// Of −z, at least [−1, 1] m so that a surface-only run still has a vertical axis.
+    zr: (f64, f64),
+    snaps: Vec<f64>,
+    /// The followers in polygon order.
+    order: Vec<&'a Vehicle<'a>>,
+    /// Whether the formation is drawn as a polygon (3 to [`MAX_POLYGON`] followers).
+    polygons: bool,
+}
+
+impl<'a> Scene<'a> {
+    fn of(ctx: &'a Ctx) -> Self {
+        let order = polygon_order(ctx);
+        let polygons = order.len() >= 3 && order.len() <= MAX_POLYGON;
+        let all_rows = || {
+            ctx.vehicles
+                .iter()
+                .filter_map(|v| v.series)
+                .flat_map(|s| s.rows.iter())
+        };
+        let zr = span(all_rows().map(|r| -r[Z]), 0.1);
+        Self {
+            tracks: ctx
+                .vehicles
+                .iter()
+                .filter_map(|v| Some((v, track(v.series?))))
+                .collect(),
+            xr: span(all_rows().map(|r| r[X]), 0.03),
+            yr: span(all_rows().map(|r| r[Y]), 0.05),
+            zr: (zr.0.min(-1.0), zr.1.max(1.0)),
+            snaps: snapshot_times(ctx.t),
+            order,
+            polygons,
+        }
+    }
+}
+
+/// A node's track as (x, −z, y), decimated by time only: tracks are smooth, and a few hundred
+/// points keep consecutive points pixels apart (repeated pixels upset thick-line joins).
+fn track(s: &NodeSeries) -> Vec<Point3> {
+    let step = (s.rows.len() / 600).max(1);
+    let mut pts: Vec<Point3> = s
+        .rows
+        .iter()
+        .step_by(step)
+        .map(|r| (r[X], -r[Z], r[Y]))
+        .filter(|p| p.0.is_finite() && p.1.is_finite() && p.2.is_finite())
+        .collect();
+    if let Some(last) = s.rows.last() {
+        pts.push((last[X], -last[Z], last[Y]));
+    }
+    pts
+}
+
+/// Dash length and gap, in points, of a track drawn as a `DashedLineSeries`.
+fn dash_pattern(dash: Dash) -> (u32, u32) {
+    match dash {
+        Dash::Solid => (1000, 1),
+        Dash::Dashed => (7, 4),
+        Dash::Dotted => (2, 4),
+    }
+}
+
+/// The polygon through `points`, closed on its first point.
+fn closed<P: Copy>(mut points: Vec<P>) -> Vec<P> {
+    if let Some(first) = points.first().copied() {
+        points.push(first);
+    }
+    points
+}
+
 /// Figure 4: 3D trajectories with the formation at five instants, the x–y view, and a zoom on the
 /// formation at the end of the run.
 pub(super) fn fig4<DB>(ctx: &Ctx, root: &DrawingArea<DB, Shift>) -> DrawResult
@@ -992,277 +1110,275 @@ where
     let (w, h) = root.dim_in_pixel();
     let (left, right) = root.split_horizontally((w as i32) * 52 / 100);
     let (top_right, bottom_right) = right.split_vertically((h as i32) * 50 / 100);
-    let snaps = snapshot_times(ctx.t);
-    let order = polygon_order(ctx);
-    let polygons = order.len() >= 3 && order.len() <= MAX_POLYGON;
+    let scene = Scene::of(ctx);
+    fig4_3d(ctx, &left, &scene)?;
+    fig4_plane(ctx, &top_right, &scene)?;
+    fig4_zoom(ctx, &bottom_right, &scene)
+}
 
-    // Ranges over every track.
-    let all_rows = || {
-        ctx.vehicles
-            .iter()
-            .filter_map(|v| v.series)
-            .flat_map(|s| s.rows.iter())
-    };
-    let xr = span(all_rows().map(|r| r[X]), 0.03);
-    let yr = span(all_rows().map(|r| r[Y]), 0.05);
-    let zr = span(all_rows().map(|r| -r[Z]), 0.1);
-    let zr = (zr.0.min(-1.0), zr.1.max(1.0));
-    let tracks: Vec<(&Vehicle, Vec<Point3>)> = ctx
-        .vehicles
-        .iter()
-        .filter_map(|v| {
-            let s = v.series?;
-            // Decimate by time only: tracks are smooth, and a few hundred points keep
-            // consecutive points pixels apart (repeated pixels upset thick-line joins).
-            let step = (s.rows.len() / 600).max(1);
-            let mut pts: Vec<(f64, f64, f64)> = s
-                .rows
+/// Figure 4's 3D view: plotters' y axis is the vertical one, so (x, −z, y).
+fn fig4_3d<DB>(ctx: &Ctx, area: &DrawingArea<DB, Shift>, sc: &Scene) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let (xr, yr, zr) = (sc.xr, sc.yr, sc.zr);
+    let mut chart = ChartBuilder::on(area)
+        .caption("3D view", font(TITLE_PX - 2))
+        .margin(16)
+        .build_cartesian_3d(xr.0..xr.1, zr.0..zr.1, yr.0..yr.1)?;
+    chart.with_projection(|mut p| {
+        p.yaw = 0.62;
+        p.pitch = 0.32;
+        p.scale = 0.82;
+        p.into_matrix()
+    });
+    chart
+        .configure_axes()
+        .label_style(font(TICK_PX - 2))
+        .light_grid_style(RGBColor(232, 232, 232))
+        .bold_grid_style(RGBColor(205, 205, 205))
+        .max_light_lines(2)
+        .x_labels(5)
+        .y_labels(4)
+        .z_labels(5)
+        .x_formatter(&|v| tick(*v))
+        .y_formatter(&|v| tick(*v))
+        .z_formatter(&|v| tick(*v))
+        .draw()?;
+    for (v, pts) in &sc.tracks {
+        let (size, gap) = dash_pattern(v.track.dash);
+        chart.draw_series(DashedLineSeries::new(
+            pts.clone(),
+            size,
+            gap,
+            v.track.shape(),
+        ))?;
+    }
+    for &t in &sc.snaps {
+        let at = |v: &Vehicle| v.series.and_then(|s| s.at(t)).map(|r| (r[X], -r[Z], r[Y]));
+        if sc.polygons {
+            let poly = closed(sc.order.iter().filter_map(|v| at(v)).collect());
+            chart.draw_series(LineSeries::new(poly, BLACK.mix(0.75).stroke_width(1)))?;
+        }
+        chart.draw_series(
+            ctx.vehicles
                 .iter()
-                .step_by(step)
-                .map(|r| (r[X], -r[Z], r[Y]))
-                .filter(|p| p.0.is_finite() && p.1.is_finite() && p.2.is_finite())
-                .collect();
-            if let Some(last) = s.rows.last() {
-                pts.push((last[X], -last[Z], last[Y]));
-            }
-            Some((v, pts))
-        })
-        .collect();
-
-    // 3D: plotters' y axis is the vertical one, so (x, −z, y).
-    {
-        let mut chart = ChartBuilder::on(&left)
-            .caption("3D view", font(TITLE_PX - 2))
-            .margin(16)
-            .build_cartesian_3d(xr.0..xr.1, zr.0..zr.1, yr.0..yr.1)?;
-        chart.with_projection(|mut p| {
-            p.yaw = 0.62;
-            p.pitch = 0.32;
-            p.scale = 0.82;
-            p.into_matrix()
-        });
-        chart
-            .configure_axes()
-            .label_style(font(TICK_PX - 2))
-            .light_grid_style(RGBColor(232, 232, 232))
-            .bold_grid_style(RGBColor(205, 205, 205))
-            .max_light_lines(2)
-            .x_labels(5)
-            .y_labels(4)
-            .z_labels(5)
-            .x_formatter(&|v| tick(*v))
-            .y_formatter(&|v| tick(*v))
-            .z_formatter(&|v| tick(*v))
-            .draw()?;
-        for (v, pts) in &tracks {
-            let (size, gap) = match v.track.dash {
-                Dash::Solid => (1000, 1),
-                Dash::Dashed => (7, 4),
-                Dash::Dotted => (2, 4),
-            };
-            chart.draw_series(DashedLineSeries::new(
-                pts.clone(),
-                size,
-                gap,
-                v.track.shape(),
-            ))?;
-        }
-        for &t in &snaps {
-            let at = |v: &Vehicle| v.series.and_then(|s| s.at(t)).map(|r| (r[X], -r[Z], r[Y]));
-            if polygons {
-                let mut poly: Vec<(f64, f64, f64)> = order.iter().filter_map(|v| at(v)).collect();
-                if let Some(first) = poly.first().copied() {
-                    poly.push(first);
-                }
-                chart.draw_series(LineSeries::new(poly, BLACK.mix(0.75).stroke_width(1)))?;
-            }
-            chart.draw_series(
-                ctx.vehicles
-                    .iter()
-                    .filter_map(|v| at(v).map(|p| Circle::new(p, 4, v.style.color.filled()))),
-            )?;
-        }
-        // Axis titles at the ends of the axes (plotters' 3D axes have none).
-        let label = font(LABEL_PX - 2);
-        let (dx, dy) = (xr.1 - xr.0, yr.1 - yr.0);
-        chart.draw_series([
-            Text::new(
-                "x north (m)",
-                (xr.0 + 0.35 * dx, zr.0, yr.1 + 0.2 * dy),
-                label.clone(),
-            ),
-            Text::new(
-                "y east (m)",
-                (xr.1 + 0.12 * dx, zr.0, yr.0 + 0.35 * dy),
-                label.clone(),
-            ),
-            Text::new(
-                "−z (m)",
-                (xr.0, zr.1 + 0.08 * (zr.1 - zr.0), yr.1),
-                label.clone(),
-            ),
-        ])?;
+                .filter_map(|v| at(v).map(|p| Circle::new(p, 4, v.style.color.filled()))),
+        )?;
     }
+    // Axis titles at the ends of the axes (plotters' 3D axes have none).
+    let label = font(LABEL_PX - 2);
+    let (dx, dy) = (xr.1 - xr.0, yr.1 - yr.0);
+    chart.draw_series([
+        Text::new(
+            "x north (m)",
+            (xr.0 + 0.35 * dx, zr.0, yr.1 + 0.2 * dy),
+            label.clone(),
+        ),
+        Text::new(
+            "y east (m)",
+            (xr.1 + 0.12 * dx, zr.0, yr.0 + 0.35 * dy),
+            label.clone(),
+        ),
+        Text::new(
+            "−z (m)",
+            (xr.0, zr.1 + 0.08 * (zr.1 - zr.0), yr.1),
+            label.clone(),
+        ),
+    ])?;
+    Ok(())
+}
 
-    // x–y plane, every track.
-    {
-        let mut chart = ChartBuilder::on(&top_right)
-            .caption(
-                if polygons {
-                    "x–y plane (formation drawn at 5 instants)"
-                } else {
-                    "x–y plane (positions marked at 5 instants)"
-                },
-                font(TITLE_PX - 4),
-            )
-            .margin(12)
-            .x_label_area_size(46)
-            .y_label_area_size(70)
-            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)?;
-        chart
-            .configure_mesh()
-            .x_desc("x north (m)")
-            .y_desc("y east (m)")
-            .axis_desc_style(font(LABEL_PX - 1))
-            .label_style(font(TICK_PX - 1))
-            .x_label_formatter(&|v| tick(*v))
-            .y_label_formatter(&|v| tick(*v))
-            .light_line_style(RGBColor(240, 240, 240))
-            .bold_line_style(RGBColor(215, 215, 215))
-            .max_light_lines(1)
-            .draw()?;
-        for (v, pts) in &tracks {
-            let line = Line {
-                label: None,
-                points: pts.iter().map(|p| (p.0, p.2)).collect(),
-                style: v.track,
-                markers: false,
-            };
-            draw_line(&mut chart, &line, yr, false, ctx.bitmap)?;
-        }
-        for &t in &snaps {
-            let at = |v: &Vehicle| v.series.and_then(|s| s.at(t)).map(|r| (r[X], r[Y]));
-            if polygons {
-                let mut poly: Vec<(f64, f64)> = order.iter().filter_map(|v| at(v)).collect();
-                if let Some(first) = poly.first().copied() {
-                    poly.push(first);
-                }
-                chart.draw_series(LineSeries::new(poly, BLACK.mix(0.7).stroke_width(1)))?;
-            }
-            chart.draw_series(
-                ctx.vehicles
-                    .iter()
-                    .filter_map(|v| at(v).map(|p| Circle::new(p, 3, v.style.color.filled()))),
-            )?;
-        }
+/// A chart of Figure 4's x–y views.
+type PlaneChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A chart of the x–y plane over `x` × `y` with Figure 4's axes and grid.
+fn plane_chart<'a, DB>(
+    area: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<PlaneChart<'a, DB>, Box<dyn std::error::Error + Send + Sync>>
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, font(TITLE_PX - 4))
+        .margin(12)
+        .x_label_area_size(46)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, y)?;
+    chart
+        .configure_mesh()
+        .x_desc("x north (m)")
+        .y_desc("y east (m)")
+        .axis_desc_style(font(LABEL_PX - 1))
+        .label_style(font(TICK_PX - 1))
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .light_line_style(RGBColor(240, 240, 240))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .max_light_lines(1)
+        .draw()?;
+    Ok(chart)
+}
+
+/// Figure 4's x–y plane: every track, and the formation at five instants.
+fn fig4_plane<DB>(ctx: &Ctx, area: &DrawingArea<DB, Shift>, sc: &Scene) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let title = if sc.polygons {
+        "x–y plane (formation drawn at 5 instants)"
+    } else {
+        "x–y plane (positions marked at 5 instants)"
+    };
+    let (xr, yr) = (sc.xr, sc.yr);
+    let mut chart = plane_chart(area, title, xr.0..xr.1, yr.0..yr.1)?;
+    for (v, pts) in &sc.tracks {
+        let line = Line {
+            label: None,
+            points: pts.iter().map(|p| (p.0, p.2)).collect(),
+            style: v.track,
+            markers: false,
+        };
+        draw_line(&mut chart, &line, yr, false, ctx.bitmap)?;
     }
+    for &t in &sc.snaps {
+        let at = |v: &Vehicle| v.series.and_then(|s| s.at(t)).map(|r| (r[X], r[Y]));
+        if sc.polygons {
+            let poly = closed(sc.order.iter().filter_map(|v| at(v)).collect());
+            chart.draw_series(LineSeries::new(poly, BLACK.mix(0.7).stroke_width(1)))?;
+        }
+        chart.draw_series(
+            ctx.vehicles
+                .iter()
+                .filter_map(|v| at(v).map(|p| Circle::new(p, 3, v.style.color.filled()))),
+        )?;
+    }
+    Ok(())
+}
 
-    // Zoom on the end of the run, equal aspect, with the last 10 % of the tracks.
-    {
-        let t_end = ctx.t.1;
-        let t_tail = ctx.t.1 - 0.1 * (ctx.t.1 - ctx.t.0);
-        let at = |v: &Vehicle| v.series.and_then(|s| s.at(t_end)).map(|r| (r[X], r[Y]));
-        let pos: Vec<(f64, f64)> = ctx.vehicles.iter().filter_map(at).collect();
+/// The zoom's box: centred on the positions at the end, with equal metres per pixel on both
+/// axes.
+struct Zoom {
+    centre: (f64, f64),
+    /// Half the box's width (x) and height (y), m.
+    half: (f64, f64),
+    /// Metres per pixel.
+    mpp: f64,
+}
+
+impl Zoom {
+    fn around(pos: &[(f64, f64)], pixels: (u32, u32)) -> Self {
         let (x0, x1) = span(pos.iter().map(|p| p.0), 0.0);
         let (y0, y1) = span(pos.iter().map(|p| p.1), 0.0);
-        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-        let (pw, ph) = bottom_right.dim_in_pixel();
-        // Plot area ≈ the cell less label areas; equal metres per pixel on both axes.
+        let (pw, ph) = pixels;
+        // Plot area ≈ the cell less label areas.
         let (aw, ah) = ((pw as f64 - 100.0).max(50.0), (ph as f64 - 110.0).max(50.0));
         let need_w = (x1 - x0) * 1.3 + 10.0;
         let need_h = (y1 - y0) * 1.3 + 10.0;
         let mpp = (need_w / aw).max(need_h / ah);
-        let (hw, hh) = (mpp * aw / 2.0, mpp * ah / 2.0);
-        let title = format!(
-            "{} at t = {} s (equal axes; last 10 % of tracks)",
-            if polygons { "formation" } else { "positions" },
-            tick(t_end)
-        );
-        let mut chart = ChartBuilder::on(&bottom_right)
-            .caption(title, font(TITLE_PX - 4))
-            .margin(12)
-            .x_label_area_size(46)
-            .y_label_area_size(70)
-            .build_cartesian_2d((cx - hw)..(cx + hw), (cy - hh)..(cy + hh))?;
-        chart
-            .configure_mesh()
-            .x_desc("x north (m)")
-            .y_desc("y east (m)")
-            .axis_desc_style(font(LABEL_PX - 1))
-            .label_style(font(TICK_PX - 1))
-            .x_label_formatter(&|v| tick(*v))
-            .y_label_formatter(&|v| tick(*v))
-            .light_line_style(RGBColor(240, 240, 240))
-            .bold_line_style(RGBColor(215, 215, 215))
-            .max_light_lines(1)
-            .draw()?;
-        for v in &ctx.vehicles {
-            let Some(s) = v.series else { continue };
-            // Runs of points inside the box, each point at least 2 px from the last one kept
-            // (repeated pixels upset thick-line joins).
-            let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
-            for r in s.rows.iter().filter(|r| r[T] >= t_tail) {
-                let p = (r[X], r[Y]);
-                let inside = (p.1 - cy).abs() <= hh && (p.0 - cx).abs() <= hw;
-                let Some(run) = runs.last_mut() else { break };
-                if !inside {
-                    if !run.is_empty() {
-                        runs.push(Vec::new());
-                    }
-                    continue;
+        Self {
+            centre: ((x0 + x1) / 2.0, (y0 + y1) / 2.0),
+            half: (mpp * aw / 2.0, mpp * ah / 2.0),
+            mpp,
+        }
+    }
+
+    fn contains(&self, p: (f64, f64)) -> bool {
+        (p.1 - self.centre.1).abs() <= self.half.1 && (p.0 - self.centre.0).abs() <= self.half.0
+    }
+
+    /// The runs of a track's points from `t_tail` on that fall inside the box, each point at
+    /// least 2 px from the last one kept (repeated pixels upset thick-line joins).
+    fn runs(&self, s: &NodeSeries, t_tail: f64) -> Vec<Vec<(f64, f64)>> {
+        let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+        for r in s.rows.iter().filter(|r| r[T] >= t_tail) {
+            let p = (r[X], r[Y]);
+            let Some(run) = runs.last_mut() else { break };
+            if !self.contains(p) {
+                if !run.is_empty() {
+                    runs.push(Vec::new());
                 }
-                let far = run
-                    .last()
-                    .is_none_or(|q| (q.0 - p.0).hypot(q.1 - p.1) >= 2.0 * mpp);
-                if far {
-                    run.push(p);
-                }
+                continue;
             }
-            let (size, gap) = match v.track.dash {
-                Dash::Solid => (1000, 1),
-                Dash::Dashed => (7, 4),
-                Dash::Dotted => (2, 4),
-            };
-            for run in runs.into_iter().filter(|r| r.len() > 1) {
-                chart.draw_series(DashedLineSeries::new(
-                    run,
-                    size,
-                    gap,
-                    v.track.color.mix(0.6).stroke_width(v.track.width),
-                ))?;
+            let far = run
+                .last()
+                .is_none_or(|q| (q.0 - p.0).hypot(q.1 - p.1) >= 2.0 * self.mpp);
+            if far {
+                run.push(p);
             }
         }
-        if polygons {
-            let mut poly: Vec<(f64, f64)> = order.iter().filter_map(|v| at(v)).collect();
-            if let Some(first) = poly.first().copied() {
-                poly.push(first);
-            }
-            chart.draw_series(LineSeries::new(poly, BLACK.stroke_width(2)))?;
-            // Each slot relative to the leader, so the shape can be checked by eye.
-            if let Some(lead) = ctx.vehicles.first().and_then(at) {
-                for v in &order {
-                    if let Some(p) = at(v) {
-                        chart.draw_series(std::iter::once(DashedPathElement::new(
-                            vec![lead, p],
-                            4,
-                            4,
-                            GREY.stroke_width(1),
-                        )))?;
-                    }
-                }
-            }
+        runs.retain(|r| r.len() > 1);
+        runs
+    }
+}
+
+/// Figure 4's zoom on the end of the run, equal aspect, with the last 10 % of the tracks.
+fn fig4_zoom<DB>(ctx: &Ctx, area: &DrawingArea<DB, Shift>, sc: &Scene) -> DrawResult
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let t_end = ctx.t.1;
+    let t_tail = ctx.t.1 - 0.1 * (ctx.t.1 - ctx.t.0);
+    let at = |v: &Vehicle| v.series.and_then(|s| s.at(t_end)).map(|r| (r[X], r[Y]));
+    let pos: Vec<(f64, f64)> = ctx.vehicles.iter().filter_map(at).collect();
+    let zoom = Zoom::around(&pos, area.dim_in_pixel());
+    let ((cx, cy), (hw, hh)) = (zoom.centre, zoom.half);
+    let title = format!(
+        "{} at t = {} s (equal axes; last 10 % of tracks)",
+        if sc.polygons {
+            "formation"
+        } else {
+            "positions"
+        },
+        tick(t_end)
+    );
+    let mut chart = plane_chart(area, &title, (cx - hw)..(cx + hw), (cy - hh)..(cy + hh))?;
+    for v in &ctx.vehicles {
+        let Some(s) = v.series else { continue };
+        let (size, gap) = dash_pattern(v.track.dash);
+        for run in zoom.runs(s, t_tail) {
+            chart.draw_series(DashedLineSeries::new(
+                run,
+                size,
+                gap,
+                v.track.color.mix(0.6).stroke_width(v.track.width),
+            ))?;
         }
-        let show_names = ctx.vehicles.len() <= MAX_POLYGON + 1;
-        for v in &ctx.vehicles {
-            if let Some(p) = at(v) {
-                chart.draw_series(std::iter::once(Circle::new(p, 6, v.style.color.filled())))?;
-                if show_names {
-                    chart.draw_series(std::iter::once(Text::new(
-                        format!("  {}", v.name),
-                        p,
-                        font(TICK_PX).color(&v.style.color),
+    }
+    if sc.polygons {
+        let poly = closed(sc.order.iter().filter_map(|v| at(v)).collect());
+        chart.draw_series(LineSeries::new(poly, BLACK.stroke_width(2)))?;
+        // Each slot relative to the leader, so the shape can be checked by eye.
+        if let Some(lead) = ctx.vehicles.first().and_then(at) {
+            for v in &sc.order {
+                if let Some(p) = at(v) {
+                    chart.draw_series(std::iter::once(DashedPathElement::new(
+                        vec![lead, p],
+                        4,
+                        4,
+                        GREY.stroke_width(1),
                     )))?;
                 }
+            }
+        }
+    }
+    let show_names = ctx.vehicles.len() <= MAX_POLYGON + 1;
+    for v in &ctx.vehicles {
+        if let Some(p) = at(v) {
+            chart.draw_series(std::iter::once(Circle::new(p, 6, v.style.color.filled())))?;
+            if show_names {
+                chart.draw_series(std::iter::once(Text::new(
+                    format!("  {}", v.name),
+                    p,
+                    font(TICK_PX).color(&v.style.color),
+                )))?;
             }
         }
     }
