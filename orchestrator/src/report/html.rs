@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use base64::Engine as _;
 
-use crate::metrics::{FaultMetrics, Metrics};
+use crate::metrics::{FaultMetrics, FollowerMetrics, Metrics};
 use crate::summary::{PAPER_FAULT_PEAK_M, PAPER_REDUCTION, PAPER_TABLE2, PaperColumn};
 
 use super::data::RunData;
@@ -80,14 +80,74 @@ fn paper_cell(s: &mut String, paper: Option<String>) {
     }
 }
 
+/// A column of the page's Table 2 after id, follower and kind: its heading, Shoal's figure, and
+/// the paper's figure where the paper's Table 2 has one.
+struct Column {
+    head: &'static str,
+    shoal: fn(&FollowerMetrics) -> String,
+    paper: Option<fn(&PaperColumn) -> String>,
+}
+
+const TABLE2_COLUMNS: [Column; 8] = [
+    Column {
+        head: "RMSE (m)",
+        shoal: |f| metres(f.rmse_m),
+        paper: Some(|c| format!("{:.2}", c.rmse_m)),
+    },
+    Column {
+        head: "MAE (m)",
+        shoal: |f| metres(f.mae_m),
+        paper: Some(|c| format!("{:.2}", c.mae_m)),
+    },
+    Column {
+        head: "max error (m)",
+        shoal: |f| metres(f.max_error_m),
+        paper: None,
+    },
+    Column {
+        head: "triggers",
+        shoal: |f| f.triggers.to_string(),
+        paper: Some(|c| c.triggers.to_string()),
+    },
+    Column {
+        head: "mean interval (s)",
+        shoal: |f| num(f.mean_trigger_interval_s, 1),
+        paper: Some(|c| format!("{:.1}", c.mean_interval_s)),
+    },
+    Column {
+        head: "min interval (s)",
+        shoal: |f| num(f.min_trigger_interval_s, 2),
+        paper: None,
+    },
+    Column {
+        head: "samples lost",
+        shoal: |f| f.samples_lost.to_string(),
+        paper: None,
+    },
+    Column {
+        head: "crashed at (s)",
+        shoal: |f| num(f.crashed_at_s, 2),
+        paper: None,
+    },
+];
+
+/// Table 2 and the per-channel tables after it.
 fn table2(s: &mut String, m: &Metrics) {
     let paper = paper_columns(m);
+    table2_intro(s, m, paper.is_some());
+    table2_followers(s, m, paper);
+    final_estimates(s, m);
+    feasibility(s, m);
+}
+
+/// Table 2's heading and what it compares.
+fn table2_intro(s: &mut String, m: &Metrics, paper: bool) {
     let _ = writeln!(
         s,
         "<h2 id=table2>Table 2 — followers over [{}, {}] s</h2>",
         m.window_s[0], m.window_s[1]
     );
-    if paper.is_some() {
+    if paper {
         s.push_str(
             "<p>Shoal's figures beside the paper's (grey columns; its AUV 1–3 are AUV 3–5 \
              here). Errors are the true position error ‖p<sub>i</sub> − p<sub>0</sub> − \
@@ -106,69 +166,40 @@ fn table2(s: &mut String, m: &Metrics) {
              h<sub>i</sub>‖. The paper's Table 2 is shown only for the paper scenario.</p>\n",
         );
     }
-    let pc = |name: &str| paper.and_then(|p| p.iter().find(|c| c.name == name));
-    let head = |label: &str, unit: &str| {
-        if paper.is_some() {
-            format!("<th>{label}{unit}</th><th class=paper>paper</th>")
-        } else {
-            format!("<th>{label}{unit}</th>")
+}
+
+/// Table 2 itself: a row per follower, the paper's figure beside Shoal's where it has one.
+fn table2_followers(s: &mut String, m: &Metrics, paper: Option<&[PaperColumn; 5]>) {
+    s.push_str("<table><thead><tr><th>id</th><th>follower</th><th>kind</th>");
+    for c in &TABLE2_COLUMNS {
+        let _ = write!(s, "<th>{}</th>", c.head);
+        if paper.is_some() && c.paper.is_some() {
+            s.push_str("<th class=paper>paper</th>");
         }
-    };
-    let _ = writeln!(
-        s,
-        "<table><thead><tr><th>id</th><th>follower</th><th>kind</th>{}{}<th>max error (m)</th>{}{}\
-         <th>min interval (s)</th><th>samples lost</th><th>crashed at (s)</th></tr></thead><tbody>",
-        head("RMSE", " (m)"),
-        head("MAE", " (m)"),
-        head("triggers", ""),
-        head("mean interval", " (s)"),
-    );
+    }
+    s.push_str("</tr></thead><tbody>\n");
     for f in &m.followers {
-        let p = pc(&f.name);
+        let beside = paper.map(|p| p.iter().find(|c| c.name == f.name));
         let _ = write!(
             s,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td>",
             f.id,
             escape(&f.name),
-            escape(&f.kind),
-            metres(f.rmse_m)
+            escape(&f.kind)
         );
-        if paper.is_some() {
-            paper_cell(
-                s,
-                Some(p.map_or("–".into(), |c| format!("{:.2}", c.rmse_m))),
-            );
+        for c in &TABLE2_COLUMNS {
+            let _ = write!(s, "<td>{}</td>", (c.shoal)(f));
+            if let (Some(column), Some(figure)) = (beside, c.paper) {
+                paper_cell(s, Some(column.map_or("–".into(), figure)));
+            }
         }
-        let _ = write!(s, "<td>{}</td>", metres(f.mae_m));
-        if paper.is_some() {
-            paper_cell(s, Some(p.map_or("–".into(), |c| format!("{:.2}", c.mae_m))));
-        }
-        let _ = write!(
-            s,
-            "<td>{}</td><td>{}</td>",
-            metres(f.max_error_m),
-            f.triggers
-        );
-        if paper.is_some() {
-            paper_cell(s, Some(p.map_or("–".into(), |c| c.triggers.to_string())));
-        }
-        let _ = write!(s, "<td>{}</td>", num(f.mean_trigger_interval_s, 1));
-        if paper.is_some() {
-            paper_cell(
-                s,
-                Some(p.map_or("–".into(), |c| format!("{:.1}", c.mean_interval_s))),
-            );
-        }
-        let _ = writeln!(
-            s,
-            "<td>{}</td><td>{}</td><td>{}</td></tr>",
-            num(f.min_trigger_interval_s, 2),
-            f.samples_lost,
-            num(f.crashed_at_s, 2),
-        );
+        s.push_str("</tr>\n");
     }
     s.push_str("</tbody></table>\n");
-    // The per-channel vectors apart, so Table 2 itself stays one screen wide.
+}
+
+/// The per-channel vectors apart, so Table 2 itself stays one screen wide.
+fn final_estimates(s: &mut String, m: &Metrics) {
     s.push_str(
         "<h3>Final estimates and peak commands</h3>\n<table><thead><tr><th>id</th>\
          <th>follower</th><th>kind</th><th>λ̂ final</th><th>b̂ final</th><th>|b̂| peak</th>\
@@ -197,32 +228,37 @@ fn table2(s: &mut String, m: &Metrics) {
          count the sample at t = 0. λ̂, b̂, |τ| peak and the time at tau_max are per native \
          channel (USV: surge, sway, yaw; AUV: surge, sway, heave, roll, pitch, yaw).</p>\n",
     );
-    if !m.feasibility.is_empty() {
-        s.push_str(
-            "<h3>Feasibility verdict (before the run)</h3>\n<table><thead><tr><th>follower</th>\
-             <th>channel</th><th>needed</th><th>tau_max</th><th>ratio</th><th>share of the run \
-             beyond it</th><th>peak at (s)</th></tr></thead><tbody>\n",
-        );
-        for f in &m.feasibility {
-            let _ = writeln!(
-                s,
-                "<tr><td>{}</td><td>{}</td><td>{:.3}</td><td>{}</td><td>{:.2}×</td><td>{:.0} %</td>\
-                 <td>{:.1}</td></tr>",
-                escape(&f.name),
-                escape(&f.channel),
-                f.needed,
-                f.limit,
-                f.needed / f.limit,
-                100.0 * f.share,
-                f.at_s
-            );
-        }
-        s.push_str(
-            "</tbody></table>\n<p class=note>What holding the slot on the leader's path needs \
-             (the vehicle model run backwards along the path, in the current), against the \
-             vehicle's limits.</p>\n",
+}
+
+/// The feasibility verdict of before the run, when it found a shortfall.
+fn feasibility(s: &mut String, m: &Metrics) {
+    if m.feasibility.is_empty() {
+        return;
+    }
+    s.push_str(
+        "<h3>Feasibility verdict (before the run)</h3>\n<table><thead><tr><th>follower</th>\
+         <th>channel</th><th>needed</th><th>tau_max</th><th>ratio</th><th>share of the run \
+         beyond it</th><th>peak at (s)</th></tr></thead><tbody>\n",
+    );
+    for f in &m.feasibility {
+        let _ = writeln!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{:.3}</td><td>{}</td><td>{:.2}×</td><td>{:.0} %</td>\
+             <td>{:.1}</td></tr>",
+            escape(&f.name),
+            escape(&f.channel),
+            f.needed,
+            f.limit,
+            f.needed / f.limit,
+            100.0 * f.share,
+            f.at_s
         );
     }
+    s.push_str(
+        "</tbody></table>\n<p class=note>What holding the slot on the leader's path needs \
+         (the vehicle model run backwards along the path, in the current), against the \
+         vehicle's limits.</p>\n",
+    );
 }
 
 fn communication(s: &mut String, m: &Metrics) {
