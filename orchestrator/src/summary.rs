@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use crate::metrics::Metrics;
+use crate::metrics::{FaultMetrics, FollowerMetrics, Metrics};
 
 /// One column of the paper's Table 2.
 #[derive(Debug, Clone, Copy)]
@@ -89,8 +89,51 @@ fn cell(v: Option<f64>, prec: usize) -> String {
     v.map_or_else(|| "-".into(), |x| format!("{x:.prec$}"))
 }
 
+/// A row of the summary's Table 2: its label, the paper's figure and Shoal's.
+type Row = (
+    &'static str,
+    fn(&PaperColumn) -> String,
+    fn(&FollowerMetrics) -> String,
+);
+
+const TABLE2_ROWS: [Row; 4] = [
+    (
+        "RMSE (m)",
+        |p| format!("{:.2}", p.rmse_m),
+        |f| cell(f.rmse_m, 4),
+    ),
+    (
+        "MAE (m)",
+        |p| format!("{:.2}", p.mae_m),
+        |f| cell(f.mae_m, 4),
+    ),
+    (
+        "triggers",
+        |p| p.triggers.to_string(),
+        |f| f.triggers.to_string(),
+    ),
+    (
+        "mean interval (s)",
+        |p| format!("{:.1}", p.mean_interval_s),
+        |f| cell(f.mean_trigger_interval_s, 1),
+    ),
+];
+
 /// The multi-line summary.
 pub(crate) fn render(m: &Metrics) -> String {
+    let paper = is_paper(m);
+    let mut s = header(m);
+    table2(&mut s, m, paper);
+    communication(&mut s, m, paper);
+    for f in &m.faults {
+        let _ = writeln!(s, "{}", fault_line(m, f, paper));
+    }
+    let _ = write!(s, "trace_digest {}", m.trace_digest);
+    s
+}
+
+/// What ran and how fast, and why its figures may not stand beside the paper's.
+fn header(m: &Metrics) -> String {
     let mut s = String::new();
     let rate = if m.wall_s > 0.0 {
         m.ticks as f64 / m.wall_s
@@ -102,7 +145,6 @@ pub(crate) fn render(m: &Metrics) -> String {
         "{} ({} engine, seed {}): {} ticks of {} s in {:.2} s ({:.0} ticks/s)",
         m.scenario, m.engine, m.seed, m.ticks, m.dt_s, m.wall_s, rate
     );
-    let paper = is_paper(m);
     if !m.complete {
         let _ = writeln!(
             s,
@@ -115,6 +157,12 @@ pub(crate) fn render(m: &Metrics) -> String {
     if let Some(why) = not_comparable_because(m) {
         let _ = writeln!(s, "note: {why}");
     }
+    s
+}
+
+/// Table 2: a column per follower, a row per figure, the paper's row above Shoal's on the paper
+/// scenario ("paper*" when the run does not compare with it).
+fn table2(s: &mut String, m: &Metrics, paper: bool) {
     let _ = write!(
         s,
         "{:<28}",
@@ -124,52 +172,31 @@ pub(crate) fn render(m: &Metrics) -> String {
         let _ = write!(s, "{:>10}", f.name);
     }
     s.push('\n');
-    let mut row = |label: &str, paper_vals: Option<Vec<String>>, vals: Vec<String>| {
-        if let Some(p) = paper_vals {
-            let who = if comparable_with_paper(m) {
-                "paper"
-            } else {
-                "paper*"
-            };
-            let _ = write!(s, "{:<20}{:>8}", label, who);
-            for v in p {
-                let _ = write!(s, "{v:>10}");
+    let who = if comparable_with_paper(m) {
+        "paper"
+    } else {
+        "paper*"
+    };
+    for (label, of_paper, of_shoal) in TABLE2_ROWS {
+        if paper {
+            let _ = write!(s, "{label:<20}{who:>8}");
+            for p in &PAPER_TABLE2 {
+                let _ = write!(s, "{:>10}", of_paper(p));
             }
             s.push('\n');
             let _ = write!(s, "{:<20}{:>8}", "", "shoal");
         } else {
             let _ = write!(s, "{label:<28}");
         }
-        for v in vals {
-            let _ = write!(s, "{v:>10}");
+        for f in &m.followers {
+            let _ = write!(s, "{:>10}", of_shoal(f));
         }
         s.push('\n');
-    };
-    let pv =
-        |f: &dyn Fn(&PaperColumn) -> String| paper.then(|| PAPER_TABLE2.iter().map(f).collect());
-    row(
-        "RMSE (m)",
-        pv(&|p| format!("{:.2}", p.rmse_m)),
-        m.followers.iter().map(|f| cell(f.rmse_m, 4)).collect(),
-    );
-    row(
-        "MAE (m)",
-        pv(&|p| format!("{:.2}", p.mae_m)),
-        m.followers.iter().map(|f| cell(f.mae_m, 4)).collect(),
-    );
-    row(
-        "triggers",
-        pv(&|p| p.triggers.to_string()),
-        m.followers.iter().map(|f| f.triggers.to_string()).collect(),
-    );
-    row(
-        "mean interval (s)",
-        pv(&|p| format!("{:.1}", p.mean_interval_s)),
-        m.followers
-            .iter()
-            .map(|f| cell(f.mean_trigger_interval_s, 1))
-            .collect(),
-    );
+    }
+}
+
+/// The communication reduction and the channel's counters.
+fn communication(s: &mut String, m: &Metrics, paper: bool) {
     let c = &m.communication;
     let _ = writeln!(
         s,
@@ -189,64 +216,60 @@ pub(crate) fn render(m: &Metrics) -> String {
         "channel: {} deliveries, {} copies lost, {} topology switches, {} redraws, {} Assumption 1 violations",
         c.deliveries, c.lost, c.topology_switches, c.topology_redraws, c.assumption1_violations
     );
-    for f in &m.faults {
-        let what = match (&f.target, &f.link) {
-            (Some(t), _) => {
-                let name = m
-                    .followers
-                    .iter()
-                    .find(|x| x.id == *t)
-                    .map_or_else(|| format!("vehicle {t}"), |x| x.name.clone());
-                format!(
-                    "{name} {}{}",
-                    f.kind,
-                    f.channel
-                        .as_ref()
-                        .map_or_else(String::new, |c| format!(" {c}"))
-                )
-            }
-            (None, Some(l)) => format!("{} {l}", f.kind),
-            (None, None) => f.kind.clone(),
+}
+
+/// A fault's line: what it was, then each figure measured of it that the run has.
+fn fault_line(m: &Metrics, f: &FaultMetrics, paper: bool) -> String {
+    let response = match (f.response, f.noise_m) {
+        (Some(false), Some(n)) => Some(format!(", no measurable response (noise {n:.4} m)")),
+        (Some(true), Some(n)) => Some(format!(
+            ", {:.1}× the noise {n:.4} m",
+            f.peak_error_m.unwrap_or(0.0) / n
+        )),
+        _ => None,
+    };
+    let lambda = f.lambda_hat_after.map(|l| {
+        let truth = if f.kind == "effectiveness" {
+            format!(
+                " (true {})",
+                f.value.map_or_else(|| "-".into(), |v| v.to_string())
+            )
+        } else {
+            String::new()
         };
-        let _ = write!(s, "fault t = {} s {what}", f.at_s);
-        if let Some(v) = f.value {
-            let _ = write!(s, " {v}");
+        format!(", λ̂ after {l:.3}{truth}")
+    });
+    let clauses = [
+        Some(format!("fault t = {} s {}", f.at_s, fault_what(m, f))),
+        f.value.map(|v| format!(" {v}")),
+        Some(format!(": peak error {} m", cell(f.peak_error_m, 4))),
+        paper.then(|| format!(" (paper ≤ {PAPER_FAULT_PEAK_M})")),
+        response,
+        lambda,
+        f.bhat_shift.map(|b| format!(", b̂ shift {b:.3}")),
+        f.recovery_s.map(|r| format!(", recovered after {r:.1} s")),
+    ];
+    clauses.into_iter().flatten().collect()
+}
+
+/// A fault's target (by name) or link, kind and channel, e.g. "USV 2 effectiveness surge".
+fn fault_what(m: &Metrics, f: &FaultMetrics) -> String {
+    match (&f.target, &f.link) {
+        (Some(t), _) => {
+            let name = m
+                .followers
+                .iter()
+                .find(|x| x.id == *t)
+                .map_or_else(|| format!("vehicle {t}"), |x| x.name.clone());
+            format!(
+                "{name} {}{}",
+                f.kind,
+                f.channel
+                    .as_ref()
+                    .map_or_else(String::new, |c| format!(" {c}"))
+            )
         }
-        let _ = write!(s, ": peak error {} m", cell(f.peak_error_m, 4));
-        if paper {
-            let _ = write!(s, " (paper ≤ {PAPER_FAULT_PEAK_M})");
-        }
-        match (f.response, f.noise_m) {
-            (Some(false), Some(n)) => {
-                let _ = write!(s, ", no measurable response (noise {n:.4} m)");
-            }
-            (Some(true), Some(n)) => {
-                let _ = write!(
-                    s,
-                    ", {:.1}× the noise {n:.4} m",
-                    f.peak_error_m.unwrap_or(0.0) / n
-                );
-            }
-            _ => {}
-        }
-        if let Some(l) = f.lambda_hat_after {
-            let _ = write!(s, ", λ̂ after {l:.3}");
-            if f.kind == "effectiveness" {
-                let _ = write!(
-                    s,
-                    " (true {})",
-                    f.value.map_or_else(|| "-".into(), |v| v.to_string())
-                );
-            }
-        }
-        if let Some(b) = f.bhat_shift {
-            let _ = write!(s, ", b̂ shift {b:.3}");
-        }
-        if let Some(r) = f.recovery_s {
-            let _ = write!(s, ", recovered after {r:.1} s");
-        }
-        s.push('\n');
+        (None, Some(l)) => format!("{} {l}", f.kind),
+        (None, None) => f.kind.clone(),
     }
-    let _ = write!(s, "trace_digest {}", m.trace_digest);
-    s
 }
