@@ -149,34 +149,40 @@ pub fn prepare_dir(
     Ok(dir)
 }
 
+/// Why a run's loop ended before its last tick.
+enum Early {
+    /// A signal, during the loop or while waiting for a viewer.
+    Interrupted,
+    /// The engine failed.
+    Failed(anyhow::Error),
+}
+
+/// A `shoal run` under way: what each stage of [`execute`] needs.
+struct Run<'a> {
+    req: &'a RunRequest,
+    plan: RunPlan,
+    dir: &'a Path,
+    run_id: &'a str,
+    stop: &'a Stop,
+    /// When `execute` was called: start-up is the time from here not spent in the loop.
+    started: Instant,
+}
+
 /// Run a prepared request. Prints the run id first; returns the metrics or the signal.
-pub fn execute(
-    req: &RunRequest,
-    dir: &Path,
-    run_id: &str,
-    stop: &Stop,
-) -> anyhow::Result<RunEnd> {
+pub fn execute(req: &RunRequest, dir: &Path, run_id: &str, stop: &Stop) -> anyhow::Result<RunEnd> {
     let started = Instant::now();
     let sc = &req.scenario;
     fs::write(dir.join("scenario.resolved.toml"), sc.to_resolved_toml())
         .with_context(|| format!("{}: writing scenario.resolved.toml", dir.display()))?;
-    let plan = crate::plan::build(sc);
-    let setup = recorder_setup(&plan);
-    let live = match req.live {
-        Some(addr) => Some(LiveServer::start(addr, &setup.roster)?),
-        None => None,
+    let run = Run {
+        req,
+        plan: crate::plan::build(sc),
+        dir,
+        run_id,
+        stop,
+        started,
     };
-    let mut recorder = Recorder::create(dir, setup)
-        .with_context(|| format!("{}: creating the recording", dir.display()))?;
-    let live = live.map(|(server, sink)| {
-        recorder.set_live(sink);
-        out!(
-            "live: {} (Foxglove: Open connection → Foxglove WebSocket; layout docs/foxglove/shoal.layout.json)",
-            server.url()
-        );
-        server
-    });
-    let mut recorder = RecorderThread::spawn(recorder).context("starting the recorder")?;
+    let (mut recorder, live) = run.start_recording()?;
     let waited = match &live {
         Some(server) if req.wait_viewer => {
             out!("live: waiting for a viewer to subscribe");
@@ -184,134 +190,214 @@ pub fn execute(
         }
         _ => Ok(()),
     };
-
-    let bar = (!req.quiet && std::io::stderr().is_terminal()).then(|| {
-        let starting = match req.engine {
-            EngineKind::Inline => "building the cores".to_string(),
-            EngineKind::Processes => format!(
-                "starting {} processes (plant, channel, {} agents)",
-                plan.agents.len() + 2,
-                plan.agents.len()
-            ),
-        };
-        Progress::new(plan.ticks, plan.dt, &starting)
-    });
+    let bar = run.progress_bar();
     let tick_progress = |k: u64| {
         if let Some(b) = &bar {
             b.at(k);
         }
     };
-    let mut wakeups = None;
-    // The loop's outcome, or how it ended early: (interrupted, error).
-    let result: Result<LoopOutcome, (bool, anyhow::Error)> = match req.engine {
-        _ if waited.is_err() => Err((true, anyhow::anyhow!("interrupted"))),
-        EngineKind::Inline => match inline::run(&plan, &mut recorder, stop, tick_progress) {
-            Ok(mut o) => {
-                o.startup_s = (started.elapsed().as_secs_f64() - o.wall_s).max(0.0);
-                Ok(o)
-            }
-            Err(EngineError::Interrupted(_)) => Err((true, anyhow::anyhow!("interrupted"))),
-            Err(e) => Err((false, anyhow::Error::new(e))),
-        },
-        EngineKind::Processes => {
-            let mut live = LiveControl::new(sc.clone(), dir);
-            let opts = ProcessOptions {
-                run_id: run_id.to_string(),
-                pace: req.pace,
-                out_dir: dir.to_path_buf(),
-                scenario: sc.name.clone(),
-                collect_ticks: false,
-                taps: req.taps,
-                intake: Some(&mut live),
-                external: req.external.clone(),
-                listen: req.listen.clone(),
-            };
-            match shoal_processes::run(&plan, opts, &mut recorder, stop, tick_progress) {
-                Ok(o) => {
-                    wakeups = Some(Wakeups {
-                        rescued: o.rescued.iter().map(|(_, n)| n).sum(),
-                        processes_reporting: o.rescued.len(),
-                        by_process: o.rescued.into_iter().collect(),
-                    });
-                    Ok(o.outcome)
-                }
-                Err(ProcessError::Interrupted(_)) => Err((true, anyhow::anyhow!("interrupted"))),
-                Err(e) => Err((false, anyhow::Error::new(e))),
-            }
-        }
+    let (result, wakeups) = if waited.is_err() {
+        (Err(Early::Interrupted), None)
+    } else {
+        run.run_engine(&mut recorder, tick_progress)
     };
     if let Some(b) = &bar {
         b.clear();
     }
-    let outcome = match result {
-        Ok(s) => s,
-        Err((interrupted, e)) => {
-            let recorder = recorder.close().context("closing the recording")?;
-            stop_live(live, &recorder);
-            let t = recorder.t_reached();
-            let (exit_code, why) = if interrupted {
-                (
-                    stop.exit_code() as u8,
-                    format!("interrupted by {}", signal_name(stop.exit_code())),
-                )
-            } else {
-                (3, format!("{e:#}"))
-            };
-            let why = match recorder.failure() {
-                Some(f) if interrupted || !why.contains(&f) => format!("{why} ({f})"),
-                _ => why,
-            };
-            let partial = LoopOutcome {
-                ticks: recorder.ticks_recorded(),
-                wall_s: started.elapsed().as_secs_f64(),
-                startup_s: 0.0,
-                final_states: Vec::new(),
-                channel_digest: None,
-            };
-            let mut m = assemble_metrics(&recorder, &plan, sc, run_id, req.engine, &partial);
-            m.notes = req.notes.clone();
-            m.complete = false;
-            m.startup_s = None;
-            m.stopped = Some(why.clone());
-            let written = write_metrics(dir, &m);
-            let line = match &written {
-                Ok(()) => format!(
-                    "{why}; stopped at t = {} s, the recording up to there is in {} (metrics.json: \"complete\": false)",
-                    fmt_time(t, plan.dt),
-                    dir.display()
+    match result {
+        Ok(outcome) => run.finish(recorder, live, &outcome, wakeups),
+        Err(early) => run.stopped_early(recorder, live, early),
+    }
+}
+
+impl Run<'_> {
+    /// The recorder on its thread, and the live view when `--live` asks for one.
+    fn start_recording(&self) -> anyhow::Result<(RecorderThread, Option<LiveServer>)> {
+        let dir = self.dir;
+        let setup = recorder_setup(&self.plan);
+        let live = match self.req.live {
+            Some(addr) => Some(LiveServer::start(addr, &setup.roster)?),
+            None => None,
+        };
+        let mut recorder = Recorder::create(dir, setup)
+            .with_context(|| format!("{}: creating the recording", dir.display()))?;
+        let live = live.map(|(server, sink)| {
+            recorder.set_live(sink);
+            out!(
+                "live: {} (Foxglove: Open connection → Foxglove WebSocket; layout docs/foxglove/shoal.layout.json)",
+                server.url()
+            );
+            server
+        });
+        let recorder = RecorderThread::spawn(recorder).context("starting the recorder")?;
+        Ok((recorder, live))
+    }
+
+    /// The progress bar, unless `--quiet` or stderr is not a terminal.
+    fn progress_bar(&self) -> Option<Progress> {
+        let plan = &self.plan;
+        (!self.req.quiet && std::io::stderr().is_terminal()).then(|| {
+            let starting = match self.req.engine {
+                EngineKind::Inline => "building the cores".to_string(),
+                EngineKind::Processes => format!(
+                    "starting {} processes (plant, channel, {} agents)",
+                    plan.agents.len() + 2,
+                    plan.agents.len()
                 ),
-                Err(w) => format!("{why}; stopped at t = {} s ({w:#})", fmt_time(t, plan.dt)),
             };
+            Progress::new(plan.ticks, plan.dt, &starting)
+        })
+    }
+
+    /// The loop on the requested engine: its outcome, and the process engine's wake-ups.
+    fn run_engine(
+        &self,
+        recorder: &mut RecorderThread,
+        tick_progress: impl FnMut(u64),
+    ) -> (Result<LoopOutcome, Early>, Option<Wakeups>) {
+        if self.req.engine == EngineKind::Processes {
+            return self.run_processes(recorder, tick_progress);
+        }
+        let result = match inline::run(&self.plan, recorder, self.stop, tick_progress) {
+            Ok(mut o) => {
+                o.startup_s = (self.started.elapsed().as_secs_f64() - o.wall_s).max(0.0);
+                Ok(o)
+            }
+            Err(EngineError::Interrupted(_)) => Err(Early::Interrupted),
+            Err(e) => Err(Early::Failed(anyhow::Error::new(e))),
+        };
+        (result, None)
+    }
+
+    fn run_processes(
+        &self,
+        recorder: &mut RecorderThread,
+        tick_progress: impl FnMut(u64),
+    ) -> (Result<LoopOutcome, Early>, Option<Wakeups>) {
+        let req = self.req;
+        let mut live = LiveControl::new(req.scenario.clone(), self.dir);
+        let opts = ProcessOptions {
+            run_id: self.run_id.to_string(),
+            pace: req.pace,
+            out_dir: self.dir.to_path_buf(),
+            scenario: req.scenario.name.clone(),
+            collect_ticks: false,
+            taps: req.taps,
+            intake: Some(&mut live),
+            external: req.external.clone(),
+            listen: req.listen.clone(),
+        };
+        match shoal_processes::run(&self.plan, opts, recorder, self.stop, tick_progress) {
+            Ok(o) => {
+                let wakeups = Wakeups {
+                    rescued: o.rescued.iter().map(|(_, n)| n).sum(),
+                    processes_reporting: o.rescued.len(),
+                    by_process: o.rescued.into_iter().collect(),
+                };
+                (Ok(o.outcome), Some(wakeups))
+            }
+            Err(ProcessError::Interrupted(_)) => (Err(Early::Interrupted), None),
+            Err(e) => (Err(Early::Failed(anyhow::Error::new(e))), None),
+        }
+    }
+
+    /// Close what was recorded so far and write the partial run's metrics.json.
+    fn stopped_early(
+        &self,
+        recorder: RecorderThread,
+        live: Option<LiveServer>,
+        early: Early,
+    ) -> anyhow::Result<RunEnd> {
+        let (dir, dt) = (self.dir, self.plan.dt);
+        let recorder = recorder.close().context("closing the recording")?;
+        stop_live(live, &recorder);
+        let t = recorder.t_reached();
+        let interrupted = matches!(early, Early::Interrupted);
+        let (exit_code, why) = match early {
+            Early::Interrupted => (
+                self.stop.exit_code() as u8,
+                format!("interrupted by {}", signal_name(self.stop.exit_code())),
+            ),
+            Early::Failed(e) => (3, format!("{e:#}")),
+        };
+        let why = match recorder.failure() {
+            Some(f) if interrupted || !why.contains(&f) => format!("{why} ({f})"),
+            _ => why,
+        };
+        let partial = LoopOutcome {
+            ticks: recorder.ticks_recorded(),
+            wall_s: self.started.elapsed().as_secs_f64(),
+            startup_s: 0.0,
+            final_states: Vec::new(),
+            channel_digest: None,
+        };
+        let mut m = self.metrics(&recorder, &partial);
+        m.complete = false;
+        m.startup_s = None;
+        m.stopped = Some(why.clone());
+        let written = write_metrics(dir, &m);
+        let line = match &written {
+            Ok(()) => format!(
+                "{why}; stopped at t = {} s, the recording up to there is in {} (metrics.json: \"complete\": false)",
+                fmt_time(t, dt),
+                dir.display()
+            ),
+            Err(w) => format!("{why}; stopped at t = {} s ({w:#})", fmt_time(t, dt)),
+        };
+        Ok(RunEnd::Stopped {
+            exit_code,
+            line,
+            metrics: written.ok().map(|()| Box::new(m)),
+        })
+    }
+
+    /// Write the recording's last pieces and metrics.json of a run whose every tick ran.
+    fn finish(
+        &self,
+        recorder: RecorderThread,
+        live: Option<LiveServer>,
+        outcome: &LoopOutcome,
+        wakeups: Option<Wakeups>,
+    ) -> anyhow::Result<RunEnd> {
+        let dir = self.dir;
+        let recorder = recorder
+            .finish(&outcome.final_states)
+            .with_context(|| format!("{}: writing the recording", dir.display()))?;
+        stop_live(live, &recorder);
+        let mut metrics = self.metrics(&recorder, outcome);
+        metrics.wakeups = wakeups;
+        metrics.notes.extend(crate::checks::after_run(
+            &self.req.scenario,
+            &metrics.followers,
+        ));
+        if let Some(f) = recorder.failure() {
+            metrics.complete = false;
+            metrics.stopped = Some(f.clone());
+            let written = write_metrics(dir, &metrics);
             return Ok(RunEnd::Stopped {
-                exit_code,
-                line,
-                metrics: written.ok().map(|()| Box::new(m)),
+                exit_code: 3,
+                line: format!("writing the recording: {f}"),
+                metrics: written.ok().map(|()| Box::new(metrics)),
             });
         }
-    };
-
-    let recorder = recorder
-        .finish(&outcome.final_states)
-        .with_context(|| format!("{}: writing the recording", dir.display()))?;
-    stop_live(live, &recorder);
-    let mut metrics = assemble_metrics(&recorder, &plan, sc, run_id, req.engine, &outcome);
-    metrics.wakeups = wakeups;
-    metrics.notes = req.notes.clone();
-    metrics
-        .notes
-        .extend(crate::checks::after_run(sc, &metrics.followers));
-    if let Some(f) = recorder.failure() {
-        metrics.complete = false;
-        metrics.stopped = Some(f.clone());
-        let written = write_metrics(dir, &metrics);
-        return Ok(RunEnd::Stopped {
-            exit_code: 3,
-            line: format!("writing the recording: {f}"),
-            metrics: written.ok().map(|()| Box::new(metrics)),
-        });
+        write_metrics(dir, &metrics)?;
+        Ok(RunEnd::Done(Box::new(metrics)))
     }
-    write_metrics(dir, &metrics)?;
-    Ok(RunEnd::Done(Box::new(metrics)))
+
+    /// metrics.json of the run so far, with the request's notes.
+    fn metrics(&self, recorder: &Recorder, outcome: &LoopOutcome) -> Metrics {
+        let req = self.req;
+        let mut m = assemble_metrics(
+            recorder,
+            &self.plan,
+            &req.scenario,
+            self.run_id,
+            req.engine,
+            outcome,
+        );
+        m.notes = req.notes.clone();
+        m
+    }
 }
 
 /// Close the live view's connections once the recorder is done.
