@@ -5,12 +5,11 @@
 use shoal_protocol::time::first_tick_at_or_after;
 use shoal_protocol::{FaultAction, FaultQuantity, FaultSchedule, LinkSelector, ScheduledFault};
 
+use super::graph::{LEADER_NAME, base_graph, node_problem};
 use super::raw::{FaultKind, RawFault, RawTarget};
+use super::rules::{R, multiple_of_dt, num, positive, unit_interval};
 use super::source::{KeyPath, Source};
 use super::types::*;
-use super::validate::{
-    LEADER_NAME, R, base_graph, multiple_of_dt, node_problem, num, positive, unit_interval,
-};
 
 /// First tick with t_k ≥ t, for any finite or infinite t. `first_tick_at_or_after` walks up from
 /// ⌊t/dt⌋, which never ends once ticks are beyond f64's integer precision; such a tick is never

@@ -14,7 +14,9 @@
 
 mod error;
 mod faults;
+mod graph;
 mod raw;
+mod rules;
 mod source;
 mod summary;
 mod types;
@@ -31,10 +33,11 @@ use shoal_protocol::time::tick_count;
 pub(crate) use error::ScenarioError;
 pub use types::*;
 
+pub(crate) use graph::channel_nodes;
 use raw::{RawFaultsFile, RawScenario};
+use rules::{MAX_TICKS, is_multiple, num};
 use source::{Seg, Source};
-pub(crate) use validate::channel_nodes;
-use validate::{MAX_TICKS, clip_window, is_multiple, num};
+use validate::clip_window;
 
 /// The paper scenario (docs/design.md §4.11), what `shoal run` runs without a file.
 pub(crate) const PAPER_TOML: &str = include_str!("../../scenarios/paper.toml");
@@ -88,10 +91,7 @@ impl Scenario {
     /// Merges a `--faults FILE` (only `[[fault]]` entries) into the scenario, checked like the
     /// scenario's own faults and against them; errors name that file. On error the scenario is
     /// unchanged.
-    pub fn merge_faults_file(
-        &mut self,
-        path: impl AsRef<Path>,
-    ) -> Result<(), ScenarioError> {
+    pub fn merge_faults_file(&mut self, path: impl AsRef<Path>) -> Result<(), ScenarioError> {
         let path = path.as_ref();
         let origin = path.display().to_string();
         let text = read(path, &origin)?;

@@ -4,13 +4,8 @@
 use std::fmt::Write;
 
 use super::faults;
+use super::rules::{num, vector};
 use super::types::*;
-use super::validate::num;
-
-fn vector(v: &[f64]) -> String {
-    let parts: Vec<String> = v.iter().map(|&x| num(x)).collect();
-    format!("[{}]", parts.join(", "))
-}
 
 /// `k = 2.0, hold = "zoh"` for the keys an override sets.
 fn overrides<T: serde::Serialize>(table: &str, over: &T) -> Vec<String> {

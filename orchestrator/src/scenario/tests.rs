@@ -617,7 +617,7 @@ fn with_set_replaces_one_key() {
 #[test]
 fn graph_helpers() {
     let s = Scenario::paper().unwrap();
-    let g = validate::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
+    let g = graph::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
     // Fully connected: the leader to every follower, every follower to every other, none into
     // the leader.
     for from in 0..=5u32 {
@@ -644,7 +644,7 @@ tau_schedule = [{ at_s = 0.0, tau = [10.0, 0.0, 0.0, 0.0, 0.0, 0.0] }]
 "#;
     let s = Scenario::from_toml_str(text, "ol.toml").unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(s.followers().count(), 0);
-    let g = validate::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
+    let g = graph::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
     assert!(
         !g.has_link(0, 1),
         "an open_loop vehicle is not in the graph"

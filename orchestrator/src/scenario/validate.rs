@@ -3,103 +3,21 @@
 //! order, top-level keys first, so the error a user sees is the one nearest the top.
 
 use std::collections::HashMap;
-use std::fmt::Display;
 
-use shoal_channel::{BaseGraph, ChannelError, ChannelNode, Medium};
+use shoal_channel::ChannelError;
 
-use super::error::ScenarioError;
 use super::faults;
+use super::graph::{LEADER_NAME, base_graph, node_problem};
 use super::raw::*;
+use super::rules::{
+    MAX_TICKS, R, entries, exact_len, is_multiple, multiple_of_dt, non_negative, num, positive,
+    unit_interval, vector,
+};
 use super::source::{KeyPath, Source};
 use super::types::*;
 
-pub(crate) type R<T> = Result<T, ScenarioError>;
-
-/// Longest run accepted, in ticks. Far beyond any real use; it keeps every tick index and every
-/// `k·dt` exact in f64.
-pub(crate) const MAX_TICKS: f64 = 1e10;
 /// Largest `rbf_neurons`: every vehicle holds an N×(m+1) weight matrix, updated every tick.
 const MAX_RBF_NEURONS: u32 = 10_000;
-/// Name reserved for node 0 in fault targets.
-pub(crate) const LEADER_NAME: &str = "leader";
-
-/// Numbers in messages: Rust's shortest form, exponent notation when plain would be unreadable.
-pub(crate) fn num(v: f64) -> String {
-    if v != 0.0 && !(1e-6..1e15).contains(&v.abs()) {
-        format!("{v:e}")
-    } else {
-        format!("{v}")
-    }
-}
-
-/// Whether `x` is a positive whole multiple of `dt`, to a relative 1e-9 (so 0.1 over 0.01 counts
-/// although neither is exact in binary).
-pub(crate) fn is_multiple(x: f64, dt: f64) -> bool {
-    let n = (x / dt).round();
-    n >= 1.0 && (x - n * dt).abs() <= 1e-9 * x.abs().max(dt)
-}
-
-pub(crate) fn positive(src: &Source, p: &KeyPath, v: f64) -> R<()> {
-    if v > 0.0 {
-        Ok(())
-    } else {
-        Err(src.bad(p, "must be > 0", num(v)))
-    }
-}
-
-pub(crate) fn non_negative(src: &Source, p: &KeyPath, v: f64) -> R<()> {
-    if v >= 0.0 {
-        Ok(())
-    } else {
-        Err(src.bad(p, "must be >= 0", num(v)))
-    }
-}
-
-pub(crate) fn unit_interval(src: &Source, p: &KeyPath, v: f64) -> R<()> {
-    if (0.0..=1.0).contains(&v) {
-        Ok(())
-    } else {
-        Err(src.bad(p, "must be in [0, 1]", num(v)))
-    }
-}
-
-pub(crate) fn multiple_of_dt(src: &Source, p: &KeyPath, v: f64, dt: f64) -> R<()> {
-    positive(src, p, v)?;
-    if is_multiple(v, dt) {
-        Ok(())
-    } else {
-        Err(src.bad(
-            p,
-            format!("must be a multiple of dt_s = {}", num(dt)),
-            num(v),
-        ))
-    }
-}
-
-fn vector(values: &[f64]) -> String {
-    let parts: Vec<String> = values.iter().map(|&v| num(v)).collect();
-    format!("[{}]", parts.join(", "))
-}
-
-fn entries(n: usize) -> String {
-    if n == 1 {
-        "1 entry".into()
-    } else {
-        format!("{n} entries")
-    }
-}
-
-fn exact_len(src: &Source, p: &KeyPath, v: &[f64], n: usize, layout: impl Display) -> R<()> {
-    if v.len() == n {
-        Ok(())
-    } else {
-        Err(src.bad(
-            p,
-            format!("must have {} {layout}", entries(n)),
-            entries(v.len()),
-        ))
-    }
-}
 
 /// Names end up in one-line messages, CSV detail columns and (the scenario's) a folder name.
 fn check_name(src: &Source, p: &KeyPath, name: &str, what: &str) -> R<()> {
@@ -870,59 +788,6 @@ fn check_ids_and_names(src: &Source, vehicles: &[Vehicle]) -> R<()> {
         }
     }
     Ok(())
-}
-
-/// Node ids that are graph nodes: the leader and every daftc vehicle.
-/// Why `node` cannot be an end of a link, if it cannot.
-pub(crate) fn node_problem(node: u32, vehicles: &[Vehicle]) -> Option<String> {
-    if node == 0 {
-        return None;
-    }
-    match vehicles.iter().find(|v| v.id == node) {
-        None => Some(format!(
-            "node {node} does not exist (0 is the leader, vehicles are 1..={})",
-            vehicles.len()
-        )),
-        Some(v) if !v.is_daftc() => Some(format!(
-            "vehicle {node} ({:?}) is open_loop and not in the graph",
-            v.name
-        )),
-        Some(_) => None,
-    }
-}
-
-/// The nodes of the communication graph: the leader (a surface vehicle) and every daftc vehicle,
-/// on the surface or underwater by its kind.
-pub(crate) fn channel_nodes(vehicles: &[Vehicle]) -> Vec<ChannelNode> {
-    std::iter::once(ChannelNode {
-        id: 0,
-        medium: Medium::Surface,
-    })
-    .chain(
-        vehicles
-            .iter()
-            .filter(|v| v.is_daftc())
-            .map(|v| ChannelNode {
-                id: v.id,
-                medium: match v.kind {
-                    VehicleKind::Usv => Medium::Surface,
-                    VehicleKind::Auv => Medium::Underwater,
-                },
-            }),
-    )
-    .collect()
-}
-
-/// The directed base graph of the scenario as the channel builds it – the one validation of a
-/// graph: `topology.edges`, or every ordered pair of graph nodes (the leader and the daftc
-/// vehicles) but those ending at the leader.
-pub(crate) fn base_graph(
-    edges: Option<&[[u32; 2]]>,
-    vehicles: &[Vehicle],
-) -> Result<BaseGraph, ChannelError> {
-    let nodes = channel_nodes(vehicles);
-    let pairs: Option<Vec<(u32, u32)>> = edges.map(|e| e.iter().map(|&[a, b]| (a, b)).collect());
-    BaseGraph::new(&nodes, pairs.as_deref())
 }
 
 /// `topology.edges` checked by the channel's own graph validation, its problems mapped to the
