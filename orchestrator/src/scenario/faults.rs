@@ -70,8 +70,41 @@ pub(crate) fn resolve(
 }
 
 fn one(src: &Source, fp: &KeyPath, rf: &RawFault, s: &Scenario) -> R<Fault> {
-    let kind = rf.kind;
-    let kind_name = kind.name();
+    check_times(src, fp, rf)?;
+    check_keys(src, fp, rf)?;
+    let action = match rf.kind {
+        FaultKind::Effectiveness
+        | FaultKind::Bias
+        | FaultKind::Stuck
+        | FaultKind::Ramp
+        | FaultKind::Intermittent => actuator_action(src, fp, rf, s)?,
+        FaultKind::LinkDown | FaultKind::LinkUp => {
+            let (from, to) = link(src, fp, rf, s)?.unwrap_or_default();
+            if rf.kind == FaultKind::LinkDown {
+                FaultAction::LinkDown { from, to }
+            } else {
+                FaultAction::LinkUp { from, to }
+            }
+        }
+        FaultKind::DelaySpike | FaultKind::Loss => link_quality_action(src, fp, rf, s)?,
+        FaultKind::AgentCrash | FaultKind::AgentRestart => {
+            let vehicle = target(src, fp, rf, s)?;
+            if rf.kind == FaultKind::AgentCrash {
+                FaultAction::AgentCrash { vehicle }
+            } else {
+                FaultAction::AgentRestart { vehicle }
+            }
+        }
+    };
+    Ok(Fault {
+        at_s: rf.at_s,
+        until_s: rf.until_s,
+        action,
+    })
+}
+
+/// `at_s` and `until_s` on their own, before anything the kind decides.
+fn check_times(src: &Source, fp: &KeyPath, rf: &RawFault) -> R<()> {
     if rf.at_s < 0.0 {
         return Err(src.bad(&fp.key("at_s"), "must be >= 0", num(rf.at_s)));
     }
@@ -84,9 +117,16 @@ fn one(src: &Source, fp: &KeyPath, rf: &RawFault, s: &Scenario) -> R<Fault> {
             num(u),
         ));
     }
+    Ok(())
+}
 
+/// Every key the entry gives applies to its kind, and every key its kind requires is given.
+fn check_keys(src: &Source, fp: &KeyPath, rf: &RawFault) -> R<()> {
+    let kind = rf.kind;
+    let kind_name = kind.name();
     let (required, optional) = keys_of(kind);
-    for key in rf.present_keys() {
+    let present = rf.present_keys();
+    for &key in &present {
         if required.contains(&key) || optional.contains(&key) {
             continue;
         }
@@ -99,7 +139,6 @@ fn one(src: &Source, fp: &KeyPath, rf: &RawFault, s: &Scenario) -> R<Fault> {
         };
         return Err(src.err(&fp.key(key), why));
     }
-    let present = rf.present_keys();
     for key in required {
         if !present.contains(key) {
             let why = if *key == "until_s" {
@@ -110,114 +149,92 @@ fn one(src: &Source, fp: &KeyPath, rf: &RawFault, s: &Scenario) -> R<Fault> {
             return Err(src.err(&fp.key(key), why));
         }
     }
+    Ok(())
+}
 
-    let dt = s.dt_s;
-    let action = match kind {
-        FaultKind::Effectiveness
-        | FaultKind::Bias
-        | FaultKind::Stuck
-        | FaultKind::Ramp
-        | FaultKind::Intermittent => {
-            let vehicle = actuator_target(src, fp, rf, s)?;
-            let channel = channel(src, fp, rf, vehicle)?;
-            let value = rf.value.unwrap_or_default();
-            let of = rf.of.map(FaultQuantity::from);
-            let sets_effectiveness =
-                kind == FaultKind::Effectiveness || of == Some(FaultQuantity::Effectiveness);
-            if sets_effectiveness && !(value > 0.0 && value <= 1.0) {
-                let why = if value <= 0.0 {
-                    "an effectiveness must be in (0, 1]: a dead channel violates Assumption 2"
-                } else {
-                    "an effectiveness must be in (0, 1]: a fault cannot add thrust"
-                };
-                return Err(src.bad(&fp.key("value"), why, num(value)));
+/// An effectiveness, bias, stuck, ramp or intermittent fault on one channel of a vehicle.
+fn actuator_action(src: &Source, fp: &KeyPath, rf: &RawFault, s: &Scenario) -> R<FaultAction> {
+    let kind = rf.kind;
+    let vehicle = actuator_target(src, fp, rf, s)?;
+    let actuator = channel(src, fp, rf, vehicle)?;
+    let value = rf.value.unwrap_or_default();
+    let of = rf.of.map(FaultQuantity::from);
+    let sets_effectiveness =
+        kind == FaultKind::Effectiveness || of == Some(FaultQuantity::Effectiveness);
+    if sets_effectiveness && !(value > 0.0 && value <= 1.0) {
+        let why = if value <= 0.0 {
+            "an effectiveness must be in (0, 1]: a dead channel violates Assumption 2"
+        } else {
+            "an effectiveness must be in (0, 1]: a fault cannot add thrust"
+        };
+        return Err(src.bad(&fp.key("value"), why, num(value)));
+    }
+    let vehicle = vehicle.id;
+    let of = of.unwrap_or(FaultQuantity::Effectiveness);
+    Ok(match kind {
+        FaultKind::Effectiveness => FaultAction::Effectiveness {
+            vehicle,
+            actuator,
+            value,
+        },
+        FaultKind::Bias => FaultAction::Bias {
+            vehicle,
+            actuator,
+            value,
+        },
+        FaultKind::Stuck => FaultAction::Stuck {
+            vehicle,
+            actuator,
+            value,
+        },
+        FaultKind::Ramp => FaultAction::Ramp {
+            vehicle,
+            actuator,
+            of,
+            value,
+        },
+        _ => {
+            let duty = rf.duty.unwrap_or_default();
+            if !(duty > 0.0 && duty <= 1.0) {
+                return Err(src.bad(&fp.key("duty"), "must be in (0, 1]", num(duty)));
             }
-            let id = vehicle.id;
-            match kind {
-                FaultKind::Effectiveness => FaultAction::Effectiveness {
-                    vehicle: id,
-                    actuator: channel,
-                    value,
-                },
-                FaultKind::Bias => FaultAction::Bias {
-                    vehicle: id,
-                    actuator: channel,
-                    value,
-                },
-                FaultKind::Stuck => FaultAction::Stuck {
-                    vehicle: id,
-                    actuator: channel,
-                    value,
-                },
-                FaultKind::Ramp => FaultAction::Ramp {
-                    vehicle: id,
-                    actuator: channel,
-                    of: of.unwrap_or(FaultQuantity::Effectiveness),
-                    value,
-                },
-                _ => {
-                    let duty = rf.duty.unwrap_or_default();
-                    if !(duty > 0.0 && duty <= 1.0) {
-                        return Err(src.bad(&fp.key("duty"), "must be in (0, 1]", num(duty)));
-                    }
-                    let period_s = rf.period_s.unwrap_or_default();
-                    multiple_of_dt(src, &fp.key("period_s"), period_s, dt)?;
-                    FaultAction::Intermittent {
-                        vehicle: id,
-                        actuator: channel,
-                        of: of.unwrap_or(FaultQuantity::Effectiveness),
-                        value,
-                        duty,
-                        period_s,
-                    }
-                }
+            let period_s = rf.period_s.unwrap_or_default();
+            multiple_of_dt(src, &fp.key("period_s"), period_s, s.dt_s)?;
+            FaultAction::Intermittent {
+                vehicle,
+                actuator,
+                of,
+                value,
+                duty,
+                period_s,
             }
         }
-        FaultKind::LinkDown | FaultKind::LinkUp => {
-            let (from, to) = link(src, fp, rf, s)?.unwrap_or_default();
-            if kind == FaultKind::LinkDown {
-                FaultAction::LinkDown { from, to }
-            } else {
-                FaultAction::LinkUp { from, to }
-            }
-        }
-        FaultKind::DelaySpike | FaultKind::Loss => {
-            let links = match (link(src, fp, rf, s)?, rf.link_class) {
-                (Some(_), Some(_)) => {
-                    return Err(src.err(
-                        &fp.key("link_class"),
-                        "give link_class or from/to, not both",
-                    ));
-                }
-                (Some((from, to)), None) => LinkSelector::Link { from, to },
-                (None, Some(LinkClass::Radio)) => LinkSelector::Radio,
-                (None, Some(LinkClass::Acoustic)) => LinkSelector::Acoustic,
-                (None, None) => LinkSelector::All,
-            };
-            if kind == FaultKind::DelaySpike {
-                let extra_s = rf.extra_s.unwrap_or_default();
-                positive(src, &fp.key("extra_s"), extra_s)?;
-                FaultAction::DelaySpike { links, extra_s }
-            } else {
-                let probability = rf.probability.unwrap_or_default();
-                unit_interval(src, &fp.key("probability"), probability)?;
-                FaultAction::Loss { links, probability }
-            }
-        }
-        FaultKind::AgentCrash | FaultKind::AgentRestart => {
-            let vehicle = target(src, fp, rf, s)?;
-            if kind == FaultKind::AgentCrash {
-                FaultAction::AgentCrash { vehicle }
-            } else {
-                FaultAction::AgentRestart { vehicle }
-            }
-        }
-    };
-    Ok(Fault {
-        at_s: rf.at_s,
-        until_s: rf.until_s,
-        action,
     })
+}
+
+/// A delay spike or a loss, on one link, one class of links or all of them.
+fn link_quality_action(src: &Source, fp: &KeyPath, rf: &RawFault, s: &Scenario) -> R<FaultAction> {
+    let links = match (link(src, fp, rf, s)?, rf.link_class) {
+        (Some(_), Some(_)) => {
+            return Err(src.err(
+                &fp.key("link_class"),
+                "give link_class or from/to, not both",
+            ));
+        }
+        (Some((from, to)), None) => LinkSelector::Link { from, to },
+        (None, Some(LinkClass::Radio)) => LinkSelector::Radio,
+        (None, Some(LinkClass::Acoustic)) => LinkSelector::Acoustic,
+        (None, None) => LinkSelector::All,
+    };
+    if rf.kind == FaultKind::DelaySpike {
+        let extra_s = rf.extra_s.unwrap_or_default();
+        positive(src, &fp.key("extra_s"), extra_s)?;
+        Ok(FaultAction::DelaySpike { links, extra_s })
+    } else {
+        let probability = rf.probability.unwrap_or_default();
+        unit_interval(src, &fp.key("probability"), probability)?;
+        Ok(FaultAction::Loss { links, probability })
+    }
 }
 
 /// `target` → node id (0 for the leader).

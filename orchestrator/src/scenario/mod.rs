@@ -42,6 +42,9 @@ use validate::clip_window;
 /// The paper scenario (docs/design.md §4.11), what `shoal run` runs without a file.
 pub(crate) const PAPER_TOML: &str = include_str!("../../scenarios/paper.toml");
 
+/// The name by which commands know the embedded paper scenario ([`Scenario::load_named`]).
+pub const PAPER: &str = "paper";
+
 impl Scenario {
     /// Parses and validates a scenario. `origin` names the text in errors (normally its path);
     /// its file stem is the default `name`.
@@ -65,6 +68,18 @@ impl Scenario {
         let origin = path.display().to_string();
         let text = read(path, &origin)?;
         Scenario::from_toml_str(&text, &origin)
+    }
+
+    /// A scenario as a command names it (`shoal run`, `shoal check`, `shoal sweep`): a path
+    /// that exists is that file, even one called `paper`, so that a file the user made is never
+    /// shadowed; otherwise [`PAPER`] is the embedded paper scenario; anything else is read as a
+    /// file and fails as [`Scenario::load`] does.
+    pub fn load_named(name: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
+        let path = name.as_ref();
+        if !path.exists() && path == Path::new(PAPER) {
+            return Scenario::paper();
+        }
+        Scenario::load(path)
     }
 
     /// The embedded paper scenario. It cannot fail unless `orchestrator/scenarios/paper.toml`

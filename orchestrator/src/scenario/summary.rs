@@ -161,19 +161,7 @@ pub(crate) fn summary(s: &Scenario) -> String {
     let mut out = String::new();
     // Writing to a String cannot fail; the results are ignored for that reason.
     let _ = writeln!(out, "scenario {:?}, seed {}", s.name, s.seed);
-    let _ = writeln!(
-        out,
-        "  time       dt {} s, {} s = {} ticks; metrics over [{}, {}] s; a trajectory row every {}",
-        num(s.dt_s),
-        num(s.duration_s),
-        s.ticks(),
-        num(s.metrics.window_s[0]),
-        num(s.metrics.window_s[1]),
-        match s.output.record_every {
-            1 => "tick".to_string(),
-            n => format!("{n} ticks"),
-        }
-    );
+    let _ = writeln!(out, "  time       {}", time(s));
     let _ = writeln!(
         out,
         "  current    {} m/s (NED)",
@@ -187,24 +175,7 @@ pub(crate) fn summary(s: &Scenario) -> String {
     );
     let _ = writeln!(out, "  trigger    {}", trigger(&s.trigger));
     let _ = writeln!(out, "  control    {}", control(&s.control));
-    let graph = match &s.topology.edges {
-        None => "fully connected".to_string(),
-        Some(e) => {
-            let edges: Vec<String> = e.iter().map(|[f, t]| format!("{f}->{t}")).collect();
-            format!("edges {}", edges.join(" "))
-        }
-    };
-    let _ = writeln!(
-        out,
-        "  topology   {graph}; each link up with p {}, redrawn every {} s; spanning tree {}",
-        num(s.topology.p_link),
-        num(s.topology.switch_period_s),
-        if s.topology.enforce_spanning_tree {
-            "enforced"
-        } else {
-            "not enforced"
-        }
-    );
+    let _ = writeln!(out, "  topology   {}", topology(&s.topology));
     let _ = writeln!(
         out,
         "  delays     radio {} s, acoustic {} s, |rate| <= {}",
@@ -213,13 +184,55 @@ pub(crate) fn summary(s: &Scenario) -> String {
         num(s.delay.max_rate)
     );
     let _ = writeln!(out, "  vehicles   {}", s.vehicles.len());
-    let width = s
-        .vehicles
+    vehicle_lines(&mut out, &s.vehicles);
+    let _ = writeln!(out, "  faults     {}", s.faults.len());
+    fault_lines(&mut out, s);
+    out
+}
+
+fn time(s: &Scenario) -> String {
+    format!(
+        "dt {} s, {} s = {} ticks; metrics over [{}, {}] s; a trajectory row every {}",
+        num(s.dt_s),
+        num(s.duration_s),
+        s.ticks(),
+        num(s.metrics.window_s[0]),
+        num(s.metrics.window_s[1]),
+        match s.output.record_every {
+            1 => "tick".to_string(),
+            n => format!("{n} ticks"),
+        }
+    )
+}
+
+fn topology(t: &Topology) -> String {
+    let graph = match &t.edges {
+        None => "fully connected".to_string(),
+        Some(e) => {
+            let edges: Vec<String> = e.iter().map(|[f, t]| format!("{f}->{t}")).collect();
+            format!("edges {}", edges.join(" "))
+        }
+    };
+    format!(
+        "{graph}; each link up with p {}, redrawn every {} s; spanning tree {}",
+        num(t.p_link),
+        num(t.switch_period_s),
+        if t.enforce_spanning_tree {
+            "enforced"
+        } else {
+            "not enforced"
+        }
+    )
+}
+
+/// One line per vehicle in a column layout, then one indented line per setting it changes.
+fn vehicle_lines(out: &mut String, vehicles: &[Vehicle]) {
+    let width = vehicles
         .iter()
         .map(|v| v.name.chars().count() + 2)
         .max()
         .unwrap_or(0);
-    for v in &s.vehicles {
+    for v in vehicles {
         let slot = v
             .offset_ned_m
             .map_or_else(|| "no slot".to_string(), |o| format!("slot {}", vector(&o)));
@@ -233,36 +246,44 @@ pub(crate) fn summary(s: &Scenario) -> String {
             v.controller.name(),
             start(v),
         );
-        let mut extras = Vec::new();
-        if let Some(b) = v.buoyancy_ratio
-            && b != 1.0
-        {
-            extras.push(format!("buoyancy_ratio {}", num(b)));
-        }
-        if v.nominal_model_error != 0.0 {
-            extras.push(format!(
-                "nominal_model_error {}",
-                num(v.nominal_model_error)
-            ));
-        }
-        if let Some(t) = &v.tau_max {
-            extras.push(format!("tau_max {}", vector(t)));
-        }
-        if !v.tau_schedule.is_empty() {
-            let steps: Vec<String> = v
-                .tau_schedule
-                .iter()
-                .map(|st| format!("{} s {}", num(st.at_s), vector(&st.tau)))
-                .collect();
-            extras.push(format!("tau_schedule {}", steps.join("; ")));
-        }
-        extras.extend(overrides("control", &v.control));
-        extras.extend(overrides("trigger", &v.trigger));
-        for e in extras {
+        for e in extras(v) {
             let _ = writeln!(out, "        {e}");
         }
     }
-    let _ = writeln!(out, "  faults     {}", s.faults.len());
+}
+
+/// What a vehicle sets beyond its defaults and the scenario's tables.
+fn extras(v: &Vehicle) -> Vec<String> {
+    let mut extras = Vec::new();
+    if let Some(b) = v.buoyancy_ratio
+        && b != 1.0
+    {
+        extras.push(format!("buoyancy_ratio {}", num(b)));
+    }
+    if v.nominal_model_error != 0.0 {
+        extras.push(format!(
+            "nominal_model_error {}",
+            num(v.nominal_model_error)
+        ));
+    }
+    if let Some(t) = &v.tau_max {
+        extras.push(format!("tau_max {}", vector(t)));
+    }
+    if !v.tau_schedule.is_empty() {
+        let steps: Vec<String> = v
+            .tau_schedule
+            .iter()
+            .map(|st| format!("{} s {}", num(st.at_s), vector(&st.tau)))
+            .collect();
+        extras.push(format!("tau_schedule {}", steps.join("; ")));
+    }
+    extras.extend(overrides("control", &v.control));
+    extras.extend(overrides("trigger", &v.trigger));
+    extras
+}
+
+/// The faults in time order, each with its index in the file.
+fn fault_lines(out: &mut String, s: &Scenario) {
     let mut order: Vec<usize> = (0..s.faults.len()).collect();
     order.sort_by(|&a, &b| s.faults[a].at_s.total_cmp(&s.faults[b].at_s));
     for i in order {
@@ -282,5 +303,4 @@ pub(crate) fn summary(s: &Scenario) -> String {
             faults::summary_line(f, s)
         );
     }
-    out
 }

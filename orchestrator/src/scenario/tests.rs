@@ -42,6 +42,31 @@ spread_m = 5.0
 "#;
 
 #[test]
+fn paper_by_name_is_the_embedded_scenario_unless_a_file_is_there() {
+    // The test's working folder is the crate's, which has no file called `paper`.
+    assert!(!Path::new(PAPER).exists());
+    let named = Scenario::load_named(PAPER).expect("the embedded scenario by name");
+    assert_eq!(named, Scenario::paper().expect("embedded paper.toml"));
+    // Any other name that is no file is a file that cannot be read, as before.
+    let e = Scenario::load_named("no-such-scenario").expect_err("no such file");
+    assert!(
+        e.to_string().starts_with("no-such-scenario: cannot read: "),
+        "{e}"
+    );
+    // A path that exists is read as the file it is.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = dir.path().join(PAPER);
+    std::fs::write(&file, MINIMAL).expect("write");
+    assert_eq!(
+        Scenario::load_named(&file)
+            .expect("the file")
+            .vehicles
+            .len(),
+        1
+    );
+}
+
+#[test]
 fn paper_is_spec_section_3() {
     let s = Scenario::paper().expect("embedded paper.toml");
     assert_eq!(s.name, "paper");

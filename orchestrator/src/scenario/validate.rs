@@ -43,47 +43,12 @@ fn check_name(src: &Source, p: &KeyPath, name: &str, what: &str) -> R<()> {
 
 pub(crate) fn scenario(raw: RawScenario, src: &Source, default_name: &str) -> R<Scenario> {
     let top = KeyPath::root();
-
-    let name = raw.name.clone().unwrap_or_else(|| default_name.to_string());
-    check_name(src, &top.key("name"), &name, "the name")?;
-    if name.contains(['/', '\\']) {
-        return Err(src.bad(
-            &top.key("name"),
-            "must not contain / or \\ (it names the run folder)",
-            format!("{name:?}"),
-        ));
-    }
-
+    let name = scenario_name(src, raw.name.as_deref(), default_name)?;
     let seed = match raw.seed {
         None => 1,
         Some(s) => u64::try_from(s).map_err(|_| src.bad(&top.key("seed"), "must be >= 0", s))?,
     };
-
-    let dt = raw.dt_s.unwrap_or(0.01);
-    positive(src, &top.key("dt_s"), dt)?;
-    let duration = raw.duration_s.unwrap_or(800.0);
-    positive(src, &top.key("duration_s"), duration)?;
-    if dt > duration {
-        return Err(src.bad(
-            &top.key("dt_s"),
-            format!("must not exceed duration_s = {}", num(duration)),
-            num(dt),
-        ));
-    }
-    if !is_multiple(duration, dt) {
-        return Err(src.bad(
-            &top.key("duration_s"),
-            format!("must be a multiple of dt_s = {}", num(dt)),
-            num(duration),
-        ));
-    }
-    if duration / dt > MAX_TICKS {
-        return Err(src.bad(
-            &top.key("duration_s"),
-            format!("is too long: more than {} ticks", num(MAX_TICKS)),
-            num(duration),
-        ));
-    }
+    let (dt, duration) = timing(src, raw.dt_s, raw.duration_s)?;
 
     let metrics = metrics(src, raw.metrics.unwrap_or_default(), duration)?;
     let environment = raw.environment.unwrap_or_default();
@@ -94,52 +59,15 @@ pub(crate) fn scenario(raw: RawScenario, src: &Source, default_name: &str) -> R<
     let control = raw.control.unwrap_or_default();
     check_control(src, &control, &|k| top.key("control").key(k))?;
 
-    let raw_topology = raw.topology.unwrap_or_default();
-    let tp = top.key("topology");
-    let p_link = raw_topology.p_link.unwrap_or(0.8);
-    unit_interval(src, &tp.key("p_link"), p_link)?;
-    let switch_period_s = raw_topology.switch_period_s.unwrap_or(dt);
-    multiple_of_dt(src, &tp.key("switch_period_s"), switch_period_s, dt)?;
-
+    let topology = topology(src, raw.topology.unwrap_or_default(), dt)?;
     let delay = raw.delay.unwrap_or_default();
-    let dp = top.key("delay");
-    for (key, range) in [("radio_s", delay.radio_s), ("acoustic_s", delay.acoustic_s)] {
-        let p = dp.key(key);
-        if range[0] < 0.0 || range[1] < 0.0 {
-            return Err(src.bad(&p, "delays must be >= 0", vector(&range)));
-        }
-        if range[0] > range[1] {
-            return Err(src.bad(&p, "must be [lo, hi] with lo <= hi", vector(&range)));
-        }
-    }
-    if !(0.0..1.0).contains(&delay.max_rate) {
-        return Err(src.bad(
-            &dp.key("max_rate"),
-            "must be in [0, 1) (a delay may not grow as fast as time)",
-            num(delay.max_rate),
-        ));
-    }
-
+    check_delay(src, &delay)?;
     let output = raw.output.unwrap_or_default();
     if output.record_every == 0 {
         return Err(src.bad(&top.key("output").key("record_every"), "must be >= 1", 0));
     }
 
-    if raw.vehicle.is_empty() {
-        return Err(src.err(&top.key("vehicle"), "at least one [[vehicle]] is required"));
-    }
-    let mut vehicles = Vec::with_capacity(raw.vehicle.len());
-    for (i, rv) in raw.vehicle.iter().enumerate() {
-        vehicles.push(vehicle(src, i, rv, &trigger, &control, dt)?);
-    }
-    check_ids_and_names(src, &vehicles)?;
-
-    let topology = Topology {
-        p_link,
-        switch_period_s,
-        enforce_spanning_tree: raw_topology.enforce_spanning_tree.unwrap_or(true),
-        edges: raw_topology.edges,
-    };
+    let vehicles = vehicles(src, &raw.vehicle, &trigger, &control, dt)?;
     check_graph(
         src,
         topology.edges.as_deref(),
@@ -166,6 +94,110 @@ pub(crate) fn scenario(raw: RawScenario, src: &Source, default_name: &str) -> R<
     s.faults = faults::resolve(src, &raw.fault, &s, "", false)?;
     s.vehicles.sort_by_key(|v| v.id);
     Ok(s)
+}
+
+/// `name`, or the file's stem when it has none.
+fn scenario_name(src: &Source, name: Option<&str>, default_name: &str) -> R<String> {
+    let p = KeyPath::root().key("name");
+    let name = name.unwrap_or(default_name).to_string();
+    check_name(src, &p, &name, "the name")?;
+    if name.contains(['/', '\\']) {
+        return Err(src.bad(
+            &p,
+            "must not contain / or \\ (it names the run folder)",
+            format!("{name:?}"),
+        ));
+    }
+    Ok(name)
+}
+
+/// `dt_s` and `duration_s`: the run is a whole number of ticks, and not too many.
+fn timing(src: &Source, dt_s: Option<f64>, duration_s: Option<f64>) -> R<(f64, f64)> {
+    let top = KeyPath::root();
+    let dt = dt_s.unwrap_or(0.01);
+    positive(src, &top.key("dt_s"), dt)?;
+    let duration = duration_s.unwrap_or(800.0);
+    positive(src, &top.key("duration_s"), duration)?;
+    if dt > duration {
+        return Err(src.bad(
+            &top.key("dt_s"),
+            format!("must not exceed duration_s = {}", num(duration)),
+            num(dt),
+        ));
+    }
+    if !is_multiple(duration, dt) {
+        return Err(src.bad(
+            &top.key("duration_s"),
+            format!("must be a multiple of dt_s = {}", num(dt)),
+            num(duration),
+        ));
+    }
+    if duration / dt > MAX_TICKS {
+        return Err(src.bad(
+            &top.key("duration_s"),
+            format!("is too long: more than {} ticks", num(MAX_TICKS)),
+            num(duration),
+        ));
+    }
+    Ok((dt, duration))
+}
+
+/// `[topology]` but its edges, which are checked once the vehicles are known.
+fn topology(src: &Source, raw: RawTopology, dt: f64) -> R<Topology> {
+    let tp = KeyPath::root().key("topology");
+    let p_link = raw.p_link.unwrap_or(0.8);
+    unit_interval(src, &tp.key("p_link"), p_link)?;
+    let switch_period_s = raw.switch_period_s.unwrap_or(dt);
+    multiple_of_dt(src, &tp.key("switch_period_s"), switch_period_s, dt)?;
+    Ok(Topology {
+        p_link,
+        switch_period_s,
+        enforce_spanning_tree: raw.enforce_spanning_tree.unwrap_or(true),
+        edges: raw.edges,
+    })
+}
+
+fn check_delay(src: &Source, delay: &Delay) -> R<()> {
+    let dp = KeyPath::root().key("delay");
+    for (key, range) in [("radio_s", delay.radio_s), ("acoustic_s", delay.acoustic_s)] {
+        let p = dp.key(key);
+        if range[0] < 0.0 || range[1] < 0.0 {
+            return Err(src.bad(&p, "delays must be >= 0", vector(&range)));
+        }
+        if range[0] > range[1] {
+            return Err(src.bad(&p, "must be [lo, hi] with lo <= hi", vector(&range)));
+        }
+    }
+    if !(0.0..1.0).contains(&delay.max_rate) {
+        return Err(src.bad(
+            &dp.key("max_rate"),
+            "must be in [0, 1) (a delay may not grow as fast as time)",
+            num(delay.max_rate),
+        ));
+    }
+    Ok(())
+}
+
+/// Every `[[vehicle]]`, each checked on its own, then their ids and names together.
+fn vehicles(
+    src: &Source,
+    raws: &[RawVehicle],
+    trigger: &Trigger,
+    control: &Control,
+    dt: f64,
+) -> R<Vec<Vehicle>> {
+    if raws.is_empty() {
+        return Err(src.err(
+            &KeyPath::root().key("vehicle"),
+            "at least one [[vehicle]] is required",
+        ));
+    }
+    let mut vehicles = Vec::with_capacity(raws.len());
+    for (i, rv) in raws.iter().enumerate() {
+        vehicles.push(vehicle(src, i, rv, trigger, control, dt)?);
+    }
+    check_ids_and_names(src, &vehicles)?;
+    Ok(vehicles)
 }
 
 fn metrics(src: &Source, raw: RawMetrics, duration: f64) -> R<Metrics> {
@@ -491,9 +523,52 @@ fn vehicle(
 ) -> R<Vehicle> {
     let vp = KeyPath::root().key("vehicle").index(i).named(&rv.name);
     let kind = rv.kind;
-    let dof = kind.dof();
     let controller = rv.controller.unwrap_or(ControllerKind::Daftc);
+    check_identity(src, &vp, rv)?;
+    let buoyancy_ratio = buoyancy_ratio(src, &vp, rv)?;
+    let offset_ned_m = offset(src, &vp, rv)?;
+    let start = start(src, &vp, rv, kind)?;
+    match controller {
+        ControllerKind::Daftc => check_daftc(src, &vp, rv, offset_ned_m.is_some())?,
+        ControllerKind::OpenLoop => check_open_loop(src, &vp, rv, &start, offset_ned_m.is_some())?,
+    }
+    let tau_schedule = tau_schedule(src, &vp, rv)?;
+    let nominal_model_error = rv.nominal_model_error.unwrap_or(0.0);
+    if nominal_model_error <= -1.0 {
+        return Err(src.bad(
+            &vp.key("nominal_model_error"),
+            "must be > -1 (the nominal mass (1 + e)·M must stay positive)",
+            num(nominal_model_error),
+        ));
+    }
+    if let Some(t) = &rv.tau_max {
+        let p = vp.key("tau_max");
+        exact_len(src, &p, t, kind.dof(), layout(kind, "tau"))?;
+        for (j, &v) in t.iter().enumerate() {
+            positive(src, &p.index(j), v)?;
+        }
+    }
+    let (control_over, trigger_over) = overrides(src, &vp, rv, trigger, control, dt)?;
+    Ok(Vehicle {
+        id: rv.id,
+        name: rv.name.clone(),
+        kind,
+        controller,
+        offset_ned_m,
+        start,
+        tau_schedule,
+        buoyancy_ratio,
+        nominal_model_error,
+        tau_max: rv.tau_max.clone(),
+        control: control_over,
+        trigger: trigger_over,
+        external: rv.external.unwrap_or(false),
+    })
+}
 
+/// `id`, `name` and `model`: what names the vehicle and what it is.
+fn check_identity(src: &Source, vp: &KeyPath, rv: &RawVehicle) -> R<()> {
+    let kind = rv.kind;
     if rv.id == 0 {
         return Err(src.bad(&vp.key("id"), "must be >= 1 (0 is the leader)", 0));
     }
@@ -517,134 +592,149 @@ fn vehicle(
             format!("{:?}", rv.model.name()),
         ));
     }
+    Ok(())
+}
 
-    let buoyancy_ratio = match (kind, rv.buoyancy_ratio) {
-        (VehicleKind::Usv, Some(_)) => {
-            return Err(src.err(
-                &vp.key("buoyancy_ratio"),
-                "does not apply to a usv (auv only)",
-            ));
-        }
-        (VehicleKind::Usv, None) => None,
+/// An auv's `buoyancy_ratio` (1 unless given); a usv has none.
+fn buoyancy_ratio(src: &Source, vp: &KeyPath, rv: &RawVehicle) -> R<Option<f64>> {
+    match (rv.kind, rv.buoyancy_ratio) {
+        (VehicleKind::Usv, Some(_)) => Err(src.err(
+            &vp.key("buoyancy_ratio"),
+            "does not apply to a usv (auv only)",
+        )),
+        (VehicleKind::Usv, None) => Ok(None),
         (VehicleKind::Auv, b) => {
             let b = b.unwrap_or(1.0);
             positive(src, &vp.key("buoyancy_ratio"), b)?;
-            Some(b)
-        }
-    };
-
-    let offset_ned_m = match &rv.offset_ned_m {
-        None => None,
-        Some(o) => {
-            let p = vp.key("offset_ned_m");
-            exact_len(src, &p, o, 3, "[x, y, z]")?;
-            if kind == VehicleKind::Usv && o[2] != 0.0 {
-                return Err(src.bad(
-                    &p.index(2),
-                    "a usv's z must be 0 (it stays on the surface)",
-                    num(o[2]),
-                ));
-            }
-            Some([o[0], o[1], o[2]])
-        }
-    };
-
-    let start = start(src, &vp, rv, kind)?;
-
-    match controller {
-        ControllerKind::Daftc => {
-            if offset_ned_m.is_none() {
-                return Err(src.err(
-                    &vp.key("offset_ned_m"),
-                    "is required for a daftc vehicle (its slot in the formation)",
-                ));
-            }
-            if rv.tau_schedule.is_some() {
-                return Err(src.err(
-                    &vp.key("tau_schedule"),
-                    "applies only to controller = \"open_loop\"",
-                ));
-            }
-        }
-        ControllerKind::OpenLoop => {
-            for (key, set) in [
-                (
-                    "control",
-                    rv.control.as_ref().is_some_and(|c| !c.is_empty()),
-                ),
-                (
-                    "trigger",
-                    rv.trigger.as_ref().is_some_and(|t| !t.is_empty()),
-                ),
-                ("nominal_model_error", rv.nominal_model_error.is_some()),
-            ] {
-                if set {
-                    return Err(src.err(
-                        &vp.key(key),
-                        "does not apply to an open_loop vehicle (it has no controller)",
-                    ));
-                }
-            }
-            let around_slot = matches!(
-                start,
-                Start::Spread {
-                    around: SpreadAround::Slot,
-                    ..
-                }
-            );
-            if around_slot && offset_ned_m.is_none() {
-                return Err(src.err(
-                    &vp.key("offset_ned_m"),
-                    "is required to spread around the slot (or set spread_around = \"leader\")",
-                ));
-            }
-            if !around_slot && offset_ned_m.is_some() {
-                return Err(src.err(
-                    &vp.key("offset_ned_m"),
-                    "does not apply to an open_loop vehicle unless it spreads around its slot",
-                ));
-            }
+            Ok(Some(b))
         }
     }
+}
 
-    let mut tau_schedule = Vec::new();
-    if let Some(steps) = &rv.tau_schedule {
-        let sp = vp.key("tau_schedule");
-        for (j, step) in steps.iter().enumerate() {
-            let p = sp.index(j);
-            non_negative(src, &p.key("at_s"), step.at_s)?;
-            if j > 0 && step.at_s <= steps[j - 1].at_s {
-                return Err(src.bad(
-                    &p.key("at_s"),
-                    format!(
-                        "must be after the previous entry's at_s = {} (sorted, no repeats)",
-                        num(steps[j - 1].at_s)
-                    ),
-                    num(step.at_s),
-                ));
-            }
-            exact_len(src, &p.key("tau"), &step.tau, dof, layout(kind, "tau"))?;
-            tau_schedule.push(step.clone());
-        }
-    }
-
-    let nominal_model_error = rv.nominal_model_error.unwrap_or(0.0);
-    if nominal_model_error <= -1.0 {
+/// `offset_ned_m`, the vehicle's slot in the formation, if it has one.
+fn offset(src: &Source, vp: &KeyPath, rv: &RawVehicle) -> R<Option<[f64; 3]>> {
+    let Some(o) = &rv.offset_ned_m else {
+        return Ok(None);
+    };
+    let p = vp.key("offset_ned_m");
+    exact_len(src, &p, o, 3, "[x, y, z]")?;
+    if rv.kind == VehicleKind::Usv && o[2] != 0.0 {
         return Err(src.bad(
-            &vp.key("nominal_model_error"),
-            "must be > -1 (the nominal mass (1 + e)·M must stay positive)",
-            num(nominal_model_error),
+            &p.index(2),
+            "a usv's z must be 0 (it stays on the surface)",
+            num(o[2]),
         ));
     }
+    Ok(Some([o[0], o[1], o[2]]))
+}
 
-    if let Some(t) = &rv.tau_max {
-        let p = vp.key("tau_max");
-        exact_len(src, &p, t, dof, layout(kind, "tau"))?;
-        for (j, &v) in t.iter().enumerate() {
-            positive(src, &p.index(j), v)?;
+/// A daftc vehicle holds a slot and follows no open-loop schedule.
+fn check_daftc(src: &Source, vp: &KeyPath, rv: &RawVehicle, has_offset: bool) -> R<()> {
+    if !has_offset {
+        return Err(src.err(
+            &vp.key("offset_ned_m"),
+            "is required for a daftc vehicle (its slot in the formation)",
+        ));
+    }
+    if rv.tau_schedule.is_some() {
+        return Err(src.err(
+            &vp.key("tau_schedule"),
+            "applies only to controller = \"open_loop\"",
+        ));
+    }
+    Ok(())
+}
+
+/// An open_loop vehicle has no controller to tune, and a slot only if it spreads around one.
+fn check_open_loop(
+    src: &Source,
+    vp: &KeyPath,
+    rv: &RawVehicle,
+    start: &Start,
+    has_offset: bool,
+) -> R<()> {
+    for (key, set) in [
+        (
+            "control",
+            rv.control.as_ref().is_some_and(|c| !c.is_empty()),
+        ),
+        (
+            "trigger",
+            rv.trigger.as_ref().is_some_and(|t| !t.is_empty()),
+        ),
+        ("nominal_model_error", rv.nominal_model_error.is_some()),
+    ] {
+        if set {
+            return Err(src.err(
+                &vp.key(key),
+                "does not apply to an open_loop vehicle (it has no controller)",
+            ));
         }
     }
+    let around_slot = matches!(
+        start,
+        Start::Spread {
+            around: SpreadAround::Slot,
+            ..
+        }
+    );
+    if around_slot && !has_offset {
+        return Err(src.err(
+            &vp.key("offset_ned_m"),
+            "is required to spread around the slot (or set spread_around = \"leader\")",
+        ));
+    }
+    if !around_slot && has_offset {
+        return Err(src.err(
+            &vp.key("offset_ned_m"),
+            "does not apply to an open_loop vehicle unless it spreads around its slot",
+        ));
+    }
+    Ok(())
+}
 
+/// `tau_schedule`: steps in time order, each a full τ of the vehicle's kind.
+fn tau_schedule(src: &Source, vp: &KeyPath, rv: &RawVehicle) -> R<Vec<TauStep>> {
+    let mut tau_schedule = Vec::new();
+    let Some(steps) = &rv.tau_schedule else {
+        return Ok(tau_schedule);
+    };
+    let sp = vp.key("tau_schedule");
+    for (j, step) in steps.iter().enumerate() {
+        let p = sp.index(j);
+        non_negative(src, &p.key("at_s"), step.at_s)?;
+        if j > 0 && step.at_s <= steps[j - 1].at_s {
+            return Err(src.bad(
+                &p.key("at_s"),
+                format!(
+                    "must be after the previous entry's at_s = {} (sorted, no repeats)",
+                    num(steps[j - 1].at_s)
+                ),
+                num(step.at_s),
+            ));
+        }
+        exact_len(
+            src,
+            &p.key("tau"),
+            &step.tau,
+            rv.kind.dof(),
+            layout(rv.kind, "tau"),
+        )?;
+        tau_schedule.push(step.clone());
+    }
+    Ok(tau_schedule)
+}
+
+/// The vehicle's `[vehicle.control]` and `[vehicle.trigger]` keys, checked merged with the
+/// scenario's tables; a problem is named where its key was set.
+fn overrides(
+    src: &Source,
+    vp: &KeyPath,
+    rv: &RawVehicle,
+    trigger: &Trigger,
+    control: &Control,
+    dt: f64,
+) -> R<(ControlOverride, TriggerOverride)> {
     let control_over = rv.control.clone().unwrap_or_default();
     let merged = control_over.apply(control);
     check_control(src, &merged, &|k| {
@@ -663,22 +753,7 @@ fn vehicle(
             KeyPath::root().key("trigger").key(k)
         }
     })?;
-
-    Ok(Vehicle {
-        id: rv.id,
-        name: rv.name.clone(),
-        kind,
-        controller,
-        offset_ned_m,
-        start,
-        tau_schedule,
-        buoyancy_ratio,
-        nominal_model_error,
-        tau_max: rv.tau_max.clone(),
-        control: control_over,
-        trigger: trigger_over,
-        external: rv.external.unwrap_or(false),
-    })
+    Ok((control_over, trigger_over))
 }
 
 fn start(src: &Source, vp: &KeyPath, rv: &RawVehicle, kind: VehicleKind) -> R<Start> {
