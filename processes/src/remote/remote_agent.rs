@@ -39,14 +39,16 @@ pub fn main(run_id: &str, vehicle: &str, connect: &str, secret: &str, version: u
     }
 }
 
+/// Why the agent stopped: its exit code and the one-line reason.
+type Failure = (u8, String);
+
 fn drive(
     run_id: &str,
     vehicle: &str,
     connect: &str,
     secret: &str,
     version: u32,
-) -> Result<(), (u8, String)> {
-    let fail = |e: super::ZenohError| (3, e.to_string());
+) -> Result<(), Failure> {
     let credential = Credential::parse(secret).map_err(|e| (2, format!("--secret {e}")))?;
     let Some(seat) = vehicle_of(&credential.user) else {
         return Err((
@@ -57,14 +59,23 @@ fn drive(
             ),
         ));
     };
-    // A run that was just started opens its bridge a moment after it prints its id.
+    let session = connect_session(connect, &credential)?;
+    let reply = join(&session, run_id, seat, vehicle, connect, version)?;
+    let spec = AgentSpec::from_join(&reply).map_err(|e| (3, format!("the join reply: {e}")))?;
+    eprintln!("{vehicle}: {} (over zenoh, {connect})", reply.message());
+    serve(&session, run_id, &reply, &spec)
+}
+
+/// A zenoh session at `connect`, retried for a while: a run that was just started opens its
+/// bridge a moment after it prints its id.
+fn connect_session(connect: &str, credential: &Credential) -> Result<zenoh::Session, Failure> {
     let until = Instant::now() + CONNECT_PATIENCE;
-    let session = loop {
+    loop {
         match open_session(&Side::Connect {
             endpoint: connect,
-            credential: &credential,
+            credential,
         }) {
-            Ok(s) => break s,
+            Ok(s) => return Ok(s),
             // Not faster: the bridge logs every session it refuses.
             Err(_) if Instant::now() < until => std::thread::sleep(Duration::from_millis(500)),
             Err(e) => {
@@ -77,7 +88,18 @@ fn drive(
                 ));
             }
         }
-    };
+    }
+}
+
+/// Ask the run, through its bridge, for vehicle seat `seat`; its reply if it accepted.
+fn join(
+    session: &zenoh::Session,
+    run_id: &str,
+    seat: u32,
+    vehicle: &str,
+    connect: &str,
+    version: u32,
+) -> Result<JoinReply, Failure> {
     let request = JoinRequest::new(version, std::process::id(), 0, vehicle);
     let replies = session
         .get(key(run_id, &format!("{JOIN_KEY}/{seat}")))
@@ -110,11 +132,19 @@ fn drive(
     if reply.status != JOIN_ACCEPTED {
         return Err((2, format!("the run refused the join: {}", reply.message())));
     }
-    let spec = AgentSpec::from_join(&reply).map_err(|e| (3, format!("the join reply: {e}")))?;
-    eprintln!("{vehicle}: {} (over zenoh, {connect})", reply.message());
+    Ok(reply)
+}
+
+/// Answer every tick from the join's start to the run's end with the agent's step, then stay
+/// until the bridge goes (at most LINGER).
+fn serve(
+    session: &zenoh::Session,
+    run_id: &str,
+    reply: &JoinReply,
+    spec: &AgentSpec,
+) -> Result<(), Failure> {
     let id = spec.id();
     let mut agent = spec.build();
-
     let ticks = session
         .declare_subscriber(tick_key(run_id, id))
         .wait()
@@ -174,4 +204,9 @@ fn drive(
         std::thread::sleep(POLL);
     }
     Ok(())
+}
+
+/// A zenoh call that failed: the run cannot go on (exit 3).
+fn fail(e: super::ZenohError) -> Failure {
+    (3, e.to_string())
 }

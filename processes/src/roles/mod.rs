@@ -13,13 +13,14 @@ use agent::{AgentEnd, AgentNodeArgs};
 use channel::ChannelNodeArgs;
 use plant::PlantNodeArgs;
 
-use crate::control::{ChildRole, receive_init};
+use crate::control::{ChildInit, ChildRole, OrchestratorGone, receive_init};
 use crate::ipc;
 use crate::ipc::Svc;
 use crate::registry::{iox_prefix, iox_root};
 use crate::supervisor::layout_of;
 use crate::wait::WaitStrategy;
 use iceoryx2::prelude::Node;
+use shoal_engine::RunPlan;
 
 /// Backstop of every wait once the run is going. Liveness is the supervisor's: it names a
 /// stopped or silent process within about 2 s and lets a starved one go slowly (up to a minute
@@ -161,22 +162,10 @@ pub fn join_main(run_id: &str, vehicle: &str, version: u32) -> u8 {
 /// the process exit code: 0 done, 2 started by hand or handed another role's start-up message,
 /// 3 failed (with one `error:` line on stderr, unless the orchestrator is already gone).
 pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
-    let (init, gone) = match receive_init(role_name, Duration::from_secs(1)) {
+    let (init, gone) = match start_up(role_name, want, run_id) {
         Ok(x) => x,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return 2;
-        }
+        Err(code) => return code,
     };
-    if init.run_id != run_id || init.role != want {
-        eprintln!(
-            "error: start-up message for {} of run {} reached {} of run {run_id}",
-            init.role.label(),
-            init.run_id,
-            want.label()
-        );
-        return 2;
-    }
     if let Some(cpu) = init.cpu {
         // Best effort: a refused affinity only costs speed.
         let _ = crate::affinity::pin_current_thread(cpu);
@@ -200,10 +189,52 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
             return 3;
         }
     };
+    match run_role(&node, &init, &abandoned) {
+        Ok(()) => 0,
+        Err(_) if gone.is_gone() => 3,
+        Err(e) => {
+            eprintln!("error: {}: {e}", init.role.label());
+            3
+        }
+    }
+}
+
+/// The start-up message, if it came and is for this role of this run; else the exit code
+/// (after its `error:` line).
+fn start_up(
+    role_name: &str,
+    want: ChildRole,
+    run_id: &str,
+) -> Result<(ChildInit, OrchestratorGone), u8> {
+    let (init, gone) = match receive_init(role_name, Duration::from_secs(1)) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return Err(2);
+        }
+    };
+    if init.run_id != run_id || init.role != want {
+        eprintln!(
+            "error: start-up message for {} of run {} reached {} of run {run_id}",
+            init.role.label(),
+            init.run_id,
+            want.label()
+        );
+        return Err(2);
+    }
+    Ok((init, gone))
+}
+
+/// The process shell of the role the start-up message gives.
+fn run_role(
+    node: &Node<Svc>,
+    init: &ChildInit,
+    abandoned: &dyn Fn() -> bool,
+) -> Result<(), String> {
     let wait = init.wait;
-    let result: Result<(), String> = match (init.role, init.plan.as_ref()) {
+    match (init.role, init.plan.as_ref()) {
         (ChildRole::Plant, Some(plan)) => plant::run(
-            &node,
+            node,
             PlantNodeArgs {
                 cfg: plan.plant.clone(),
                 layout: layout_of(plan),
@@ -212,11 +243,11 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
                 startup_deadline: STARTUP_DEADLINE,
                 wait,
             },
-            &abandoned,
+            abandoned,
         )
         .map_err(|e| e.to_string()),
         (ChildRole::Channel, Some(plan)) => channel::run(
-            &node,
+            node,
             ChannelNodeArgs {
                 cfg: plan.channel.clone(),
                 layout: layout_of(plan),
@@ -225,33 +256,14 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
                 startup_deadline: STARTUP_DEADLINE,
                 wait,
             },
-            &abandoned,
+            abandoned,
         )
         .map_err(|e| e.to_string()),
-        // The leader is not a vehicle and is never handed out by a join.
-        (ChildRole::Agent { id: 0 }, Some(plan)) => match plan.agent(0).cloned() {
-            None => Err("the plan has no leader".to_string()),
-            Some(spec) => {
-                let args = AgentNodeArgs {
-                    spec,
-                    stop_tick: crate::join::stop_tick(plan, 0, init.start_tick),
-                    vehicle_slot: None,
-                    sends_samples: true,
-                    receives: false,
-                    start_tick: init.start_tick,
-                    ticks: plan.ticks,
-                    deadline: WAIT_DEADLINE,
-                    startup_deadline: STARTUP_DEADLINE,
-                    wait,
-                    mute_at: mute_tick(0),
-                };
-                run_agent(&node, args, &abandoned)
-            }
-        },
+        (ChildRole::Agent { id: 0 }, Some(plan)) => run_leader(node, plan, init, abandoned),
         // A vehicle's agent joins the run like any agent from outside would.
         (ChildRole::Agent { id }, None) => {
             match crate::join::join(
-                &node,
+                node,
                 shoal_protocol::PROTOCOL_VERSION,
                 id,
                 "",
@@ -260,7 +272,7 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
                 Err(e) => Err(e.to_string()),
                 Ok(joined) => {
                     let args = agent_args(&joined, wait, mute_tick(id));
-                    run_agent(&node, args, &|| abandoned() || joined.ended())
+                    run_agent(node, args, &|| abandoned() || joined.ended())
                 }
             }
         }
@@ -273,13 +285,32 @@ pub fn main(role_name: &str, want: ChildRole, run_id: &str) -> u8 {
                 "missing"
             }
         )),
-    };
-    match result {
-        Ok(()) => 0,
-        Err(_) if gone.is_gone() => 3,
-        Err(e) => {
-            eprintln!("error: {}: {e}", init.role.label());
-            3
-        }
     }
+}
+
+/// The leader's agent, from the plan: the leader is not a vehicle and is never handed out by
+/// a join.
+fn run_leader(
+    node: &Node<Svc>,
+    plan: &RunPlan,
+    init: &ChildInit,
+    abandoned: &dyn Fn() -> bool,
+) -> Result<(), String> {
+    let Some(spec) = plan.agent(0).cloned() else {
+        return Err("the plan has no leader".to_string());
+    };
+    let args = AgentNodeArgs {
+        spec,
+        stop_tick: crate::join::stop_tick(plan, 0, init.start_tick),
+        vehicle_slot: None,
+        sends_samples: true,
+        receives: false,
+        start_tick: init.start_tick,
+        ticks: plan.ticks,
+        deadline: WAIT_DEADLINE,
+        startup_deadline: STARTUP_DEADLINE,
+        wait: init.wait,
+        mute_at: mute_tick(0),
+    };
+    run_agent(node, args, abandoned)
 }

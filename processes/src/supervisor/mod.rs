@@ -12,9 +12,10 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::Node;
 use shoal_engine::{Interrupted, LoopOutcome, RunPlan, Stop, TickSink};
 use shoal_protocol::lockstep::{
-    Grant, PHASE_DONE, PHASE_READY, READY_AGENT, READY_CHANNEL, READY_PLANT, Ready, TickHeader,
+    Grant, InjectReply, InjectRequest, LiveFaultMsg, PHASE_DONE, PHASE_READY, READY_AGENT,
+    READY_CHANNEL, READY_PLANT, Ready, TickHeader,
 };
-use shoal_protocol::{ScheduledFault, names};
+use shoal_protocol::{Event, ScheduledFault, VehicleRecord, VehicleState, names};
 
 use crate::children::{BridgeProc, ChildProc, shut_down};
 use crate::control::{ChildInit, ChildRole};
@@ -881,6 +882,37 @@ fn done_label(sup: &Supervisor<'_>, msg: &Ready) -> String {
 /// How long start-up may go without one more child reporting ready.
 const STARTUP_STALL: Duration = Duration::from_secs(15);
 
+type Publisher<T> = iceoryx2::port::publisher::Publisher<Svc, T, ()>;
+type TickSubscriber<T> = iceoryx2::port::subscriber::Subscriber<Svc, [T], TickHeader>;
+type InjectServer = iceoryx2::port::server::Server<Svc, InjectRequest, (), InjectReply, ()>;
+
+/// The supervisor's tick loop: the ports it grants, reads and answers on, and where it stands.
+struct TickLoop {
+    clock_pub: Publisher<Grant>,
+    records_sub: TickSubscriber<VehicleRecord>,
+    events_sub: TickSubscriber<Event>,
+    plant_waker: Waker,
+    /// The channel waits for the first grant only (later ones it reads as they come).
+    channel_waker: Waker,
+    inject_server: InjectServer,
+    ready_sub: ReadySubscriber,
+    live_pub: Publisher<LiveFaultMsg>,
+    watches: ParkWatches,
+    reports: DoneReports,
+    crashes: CrashSchedule,
+    policy: GrantPolicy,
+    startup_s: f64,
+    loop_started: Instant,
+    granted: u64,
+    live_count: u64,
+    headers: Vec<TickHeader>,
+    assembler: TickAssembler,
+    stall: StallWatch,
+    suspicion: Option<Suspicion>,
+    last_tick_at: Instant,
+    heartbeat: Every,
+}
+
 #[allow(
     clippy::too_many_arguments,
     reason = "the I/O shell of the units: every argument is one resource of the run"
@@ -896,99 +928,184 @@ fn drive(
     mut entry: RunEntry,
     progress: &mut impl FnMut(u64),
 ) -> Result<ProcessOutcome, ProcessError> {
-    let ticks = sup.plan.ticks;
     let dt = sup.plan.dt;
-    let clock_pub = ipc::publisher(&services.clock, "clock publisher")?;
-    let records_sub = ipc::subscriber(&services.records, "records subscriber")?;
-    let events_sub = ipc::subscriber(&services.channel_events, "channel events subscriber")?;
-    let mut plant_waker = Waker::open(node, names::PLANT)?;
-    // The channel waits for the first grant only (later ones it reads as they come).
-    let mut channel_waker = Waker::open(node, names::CHANNEL)?;
-
-    // Before the children and the registry entry: `shoal ps` lists the run as soon as it is
-    // stored, and an injection sent then must find a server, not vanish.
-    let inject_server = services
-        .inject
-        .server_builder()
-        .create()
-        .map_err(|e| IpcError::new("inject server", e))?;
-    let ready_sub = start_children(
+    let mut lp = TickLoop::start(
+        node,
         services,
         sup,
         stop,
         setup_started,
         opts.external.join_timeout,
+        &mut entry,
     )?;
-    let mut reports = DoneReports::default();
-    let _ = entry.store();
-    let startup_s = setup_started.elapsed().as_secs_f64();
-
-    let mut crashes = CrashSchedule::new(
-        &sup.plan.schedule,
-        sup.plan.roster.members.iter().map(|m| m.id),
-        ticks,
-    );
-    let live_pub = ipc::publisher(&services.live_faults, "live-fault publisher")?;
-    let mut live_count = 0u64;
-    let policy = GrantPolicy {
-        pace: sup.pace,
-        window: sup.layout.grant_window,
-        ticks,
-        dt,
-    };
-    let loop_started = Instant::now();
-    let mut granted = 0u64;
-    let mut headers: Vec<TickHeader> = Vec::new();
-    let mut assembler = TickAssembler::new(ticks);
-    let mut stall = StallWatch::new(STALL, Instant::now());
-    let watches = ParkWatches::open(node, &sup.layout)?;
-    let mut suspicion: Option<Suspicion> = None;
-    let mut last_tick_at = Instant::now();
-    let mut heartbeat = Every::new(Duration::from_millis(500), Instant::now());
-
     loop {
-        if let Some(through) = policy.next_grant(
-            assembler.next(),
-            granted,
-            loop_started.elapsed(),
-            crashes.grant_ceiling(),
-        ) {
-            let first = granted == 0;
-            granted = through;
-            clock_pub
-                .send_copy(Grant {
-                    through,
-                    live_faults: live_count,
-                })
-                .map_err(|e| IpcError::new("grant", e))?;
-            plant_waker.wake(through.saturating_sub(1))?;
-            if first {
-                channel_waker.wake(0)?;
-            }
+        lp.grant()?;
+        lp.serve_injections(sup, opts.intake.as_deref_mut(), sink)?;
+        lp.take_published(opts.collect_ticks)?;
+        // Restarted agents say they are ready, crashed ones that they are done.
+        sup.serve_joins()?;
+        lp.follow_children(sup)?;
+        let moved = lp.hand_on(sink)?;
+        let now = Instant::now();
+        if moved {
+            lp.stall.moved(now);
+            lp.suspicion = None;
+            lp.last_tick_at = now;
+        }
+        let next = lp.assembler.next();
+        let t = next as f64 * dt;
+
+        for action in lp.crashes.due(next) {
+            sup.act(action, &lp.ready_sub, &mut lp.reports)?;
         }
 
-        while let Some(request) = inject_server
+        if let Some(states) = lp.assembler.finished() {
+            let states = states.to_vec();
+            return lp.finish(sup, states);
+        }
+        if let Some(msg) = sup
+            .casualty(t, lp.granted == sup.plan.ticks)
+            .or_else(|| sup.external_casualty(t))
+        {
+            return Err(ProcessError::Failed(msg));
+        }
+        stop.check()?;
+        progress(next);
+        if lp.stall.stalled(now) {
+            lp.judge_stall(sup, now, next, t)?;
+        }
+        if lp.heartbeat.due(now) {
+            entry.tick = next;
+            let _ = entry.store();
+        }
+        let nap = match sup.pace {
+            Pace::Max => Duration::from_millis(2),
+            Pace::Scaled(f) => Duration::from_secs_f64((dt / f).clamp(0.001, 0.010)),
+        };
+        std::thread::sleep(nap);
+    }
+}
+
+impl TickLoop {
+    /// Open the loop's ports, start every child and store the run's registry entry.
+    fn start(
+        node: &Node<Svc>,
+        services: &RunServices,
+        sup: &mut Supervisor<'_>,
+        stop: &Stop,
+        setup_started: Instant,
+        join_timeout: Duration,
+        entry: &mut RunEntry,
+    ) -> Result<Self, ProcessError> {
+        let ticks = sup.plan.ticks;
+        let clock_pub = ipc::publisher(&services.clock, "clock publisher")?;
+        let records_sub = ipc::subscriber(&services.records, "records subscriber")?;
+        let events_sub = ipc::subscriber(&services.channel_events, "channel events subscriber")?;
+        let plant_waker = Waker::open(node, names::PLANT)?;
+        let channel_waker = Waker::open(node, names::CHANNEL)?;
+
+        // Before the children and the registry entry: `shoal ps` lists the run as soon as it is
+        // stored, and an injection sent then must find a server, not vanish.
+        let inject_server = services
+            .inject
+            .server_builder()
+            .create()
+            .map_err(|e| IpcError::new("inject server", e))?;
+        let ready_sub = start_children(services, sup, stop, setup_started, join_timeout)?;
+        let reports = DoneReports::default();
+        let _ = entry.store();
+        let startup_s = setup_started.elapsed().as_secs_f64();
+
+        let crashes = CrashSchedule::new(
+            &sup.plan.schedule,
+            sup.plan.roster.members.iter().map(|m| m.id),
+            ticks,
+        );
+        let live_pub = ipc::publisher(&services.live_faults, "live-fault publisher")?;
+        let policy = GrantPolicy {
+            pace: sup.pace,
+            window: sup.layout.grant_window,
+            ticks,
+            dt: sup.plan.dt,
+        };
+        let loop_started = Instant::now();
+        let assembler = TickAssembler::new(ticks);
+        let stall = StallWatch::new(STALL, Instant::now());
+        let watches = ParkWatches::open(node, &sup.layout)?;
+        Ok(Self {
+            clock_pub,
+            records_sub,
+            events_sub,
+            plant_waker,
+            channel_waker,
+            inject_server,
+            ready_sub,
+            live_pub,
+            watches,
+            reports,
+            crashes,
+            policy,
+            startup_s,
+            loop_started,
+            granted: 0,
+            live_count: 0,
+            headers: Vec::new(),
+            assembler,
+            stall,
+            suspicion: None,
+            last_tick_at: Instant::now(),
+            heartbeat: Every::new(Duration::from_millis(500), Instant::now()),
+        })
+    }
+
+    /// Grant the next ticks, if the policy allows more, and wake the plant (and, at the first
+    /// grant, the channel).
+    fn grant(&mut self) -> Result<(), ProcessError> {
+        let Some(through) = self.policy.next_grant(
+            self.assembler.next(),
+            self.granted,
+            self.loop_started.elapsed(),
+            self.crashes.grant_ceiling(),
+        ) else {
+            return Ok(());
+        };
+        let first = self.granted == 0;
+        self.granted = through;
+        self.clock_pub
+            .send_copy(Grant {
+                through,
+                live_faults: self.live_count,
+            })
+            .map_err(|e| IpcError::new("grant", e))?;
+        self.plant_waker.wake(through.saturating_sub(1))?;
+        if first {
+            self.channel_waker.wake(0)?;
+        }
+        Ok(())
+    }
+
+    /// Answer every `shoal inject` request waiting: refused, or accepted and sent on to the
+    /// plant and the channel.
+    fn serve_injections(
+        &mut self,
+        sup: &mut Supervisor<'_>,
+        mut intake: Option<&mut (dyn FaultIntake + '_)>,
+        sink: &mut impl TickSink,
+    ) -> Result<(), ProcessError> {
+        let dt = sup.plan.dt;
+        while let Some(request) = self
+            .inject_server
             .receive()
             .map_err(|e| IpcError::new("inject", e))?
         {
             let text = shoal_protocol::lockstep::get_text(&request.text, request.len);
-            let earliest = units::first_live_tick(granted, assembler.next());
-            let answer = match opts.intake.as_deref_mut() {
+            let earliest = units::first_live_tick(self.granted, self.assembler.next());
+            let answer = match intake.as_deref_mut() {
                 None => crate::live::reply(false, 0, "this run does not take live faults"),
                 Some(intake) => match intake.accept(&text, earliest, dt) {
                     Err(e) => crate::live::reply(false, 0, &e),
                     Ok(faults) => {
-                        let mut first = u64::MAX;
-                        for f in faults {
-                            live_count += 1;
-                            live_pub
-                                .send_copy(ipc::encode_live_fault(live_count, &f)?)
-                                .map_err(|e| IpcError::new("live fault", e))?;
-                            sink.add_fault(f)?;
-                            sup.plan.schedule.faults.push(f);
-                            crashes.add_live(&f);
-                            first = first.min(f.start_tick);
-                        }
+                        let first = self.inject(sup, faults, sink)?;
                         let msg = format!(
                             "accepted: takes effect at t = {} s (tick {first})",
                             shoal_protocol::time::tick_seconds(first, dt)
@@ -999,125 +1116,148 @@ fn drive(
             };
             let _ = request.send_copy(answer);
         }
+        Ok(())
+    }
 
-        while let Some(msg) = records_sub
+    /// Send accepted live faults on and schedule them; returns the first tick they act at.
+    fn inject(
+        &mut self,
+        sup: &mut Supervisor<'_>,
+        faults: Vec<ScheduledFault>,
+        sink: &mut impl TickSink,
+    ) -> Result<u64, ProcessError> {
+        let mut first = u64::MAX;
+        for f in faults {
+            self.live_count += 1;
+            self.live_pub
+                .send_copy(ipc::encode_live_fault(self.live_count, &f)?)
+                .map_err(|e| IpcError::new("live fault", e))?;
+            sink.add_fault(f)?;
+            sup.plan.schedule.faults.push(f);
+            self.crashes.add_live(&f);
+            first = first.min(f.start_tick);
+        }
+        Ok(first)
+    }
+
+    /// Read what the plant and the channel published into the assembler.
+    fn take_published(&mut self, collect_ticks: bool) -> Result<(), ProcessError> {
+        while let Some(msg) = self
+            .records_sub
             .receive()
             .map_err(|e| IpcError::new("records", e))?
         {
-            if opts.collect_ticks {
-                headers.push(*msg.user_header());
+            if collect_ticks {
+                self.headers.push(*msg.user_header());
             }
-            assembler.records(msg.user_header().tick, msg.payload());
+            self.assembler
+                .records(msg.user_header().tick, msg.payload());
         }
-        while let Some(msg) = events_sub
+        while let Some(msg) = self
+            .events_sub
             .receive()
             .map_err(|e| IpcError::new("channel events", e))?
         {
-            assembler.events(msg.user_header().tick, msg.payload());
+            self.assembler.events(msg.user_header().tick, msg.payload());
         }
-        // Restarted agents say they are ready, crashed ones that they are done.
-        sup.serve_joins()?;
-        drain_ready(&ready_sub, sup, &mut reports)?;
+        Ok(())
+    }
+
+    /// What the children said on the ready service; an agent that is up again tells the crash
+    /// schedule.
+    fn follow_children(&mut self, sup: &mut Supervisor<'_>) -> Result<(), ProcessError> {
+        drain_ready(&self.ready_sub, sup, &mut self.reports)?;
         for c in sup
             .children
             .iter()
             .filter(|c| c.joined && c.status.is_none())
         {
             if let ChildRole::Agent { id } = c.role {
-                crashes.ready(id);
+                self.crashes.ready(id);
             }
         }
+        Ok(())
+    }
+
+    /// Hand every complete tick to the sink; whether there was one.
+    fn hand_on(&mut self, sink: &mut impl TickSink) -> Result<bool, ProcessError> {
         let mut moved = false;
-        while let Some(t) = assembler.pop() {
+        while let Some(t) = self.assembler.pop() {
             sink.tick(t.k, &t.records, &t.events)?;
             moved = true;
         }
-        let now = Instant::now();
-        if moved {
-            stall.moved(now);
-            suspicion = None;
-            last_tick_at = now;
-        }
-        let next = assembler.next();
-        let t = next as f64 * dt;
+        Ok(moved)
+    }
 
-        for action in crashes.due(next) {
-            sup.act(action, &ready_sub, &mut reports)?;
+    /// After the last tick: the children finish on their own and are reaped (a straggler is
+    /// killed by shut_down); their reports come in within a second.
+    fn finish(
+        self,
+        sup: &mut Supervisor<'_>,
+        final_states: Vec<VehicleState>,
+    ) -> Result<ProcessOutcome, ProcessError> {
+        for c in sup.children.iter_mut() {
+            c.expected_exit = true;
         }
+        let wall_s = self.loop_started.elapsed().as_secs_f64();
+        let reports = collect_done(&self.ready_sub, sup, self.reports, Duration::from_secs(1))?;
+        Ok(ProcessOutcome {
+            outcome: LoopOutcome {
+                ticks: sup.plan.ticks,
+                wall_s,
+                startup_s: self.startup_s,
+                final_states,
+                channel_digest: reports.channel_digest,
+            },
+            ticks: self.headers,
+            rescued: reports.rescued,
+        })
+    }
 
-        if let Some(states) = assembler.finished() {
-            // Children finish on their own; reap them (a straggler is killed by shut_down).
-            for c in sup.children.iter_mut() {
-                c.expected_exit = true;
+    /// No tick for STALL: look at the children, look again LOOK_WINDOW later, and let the
+    /// supervisor judge the two looks. A starved run may go on, up to STARVED_LIMIT.
+    fn judge_stall(
+        &mut self,
+        sup: &mut Supervisor<'_>,
+        now: Instant,
+        next: u64,
+        t: f64,
+    ) -> Result<(), ProcessError> {
+        let at = format!("at t = {t:.2} s (tick {next})");
+        match self.suspicion.take() {
+            None => {
+                self.suspicion = Some(Suspicion {
+                    at: now,
+                    looks: sup.look(&self.watches),
+                });
             }
-            let states = states.to_vec();
-            let wall_s = loop_started.elapsed().as_secs_f64();
-            let reports = collect_done(&ready_sub, sup, reports, Duration::from_secs(1))?;
-            return Ok(ProcessOutcome {
-                outcome: LoopOutcome {
-                    ticks,
-                    wall_s,
-                    startup_s,
-                    final_states: states,
-                    channel_digest: reports.channel_digest,
-                },
-                ticks: std::mem::take(&mut headers),
-                rescued: reports.rescued,
-            });
-        }
-        if let Some(msg) = sup
-            .casualty(t, granted == ticks)
-            .or_else(|| sup.external_casualty(t))
-        {
-            return Err(ProcessError::Failed(msg));
-        }
-        stop.check()?;
-        progress(next);
-        if stall.stalled(now) {
-            let at = format!("at t = {t:.2} s (tick {next})");
-            match suspicion.take() {
-                None => {
-                    suspicion = Some(Suspicion {
-                        at: now,
-                        looks: sup.look(&watches),
-                    });
-                }
-                Some(s) if now.duration_since(s.at) < LOOK_WINDOW => suspicion = Some(s),
-                Some(s) => {
-                    let looks = sup.look(&watches);
-                    let stalled = now.duration_since(last_tick_at);
-                    match sup.judge_stall(
-                        &s.looks,
-                        &looks,
-                        stalled,
-                        &at,
-                        &sup.external_holders(&watches),
-                    )? {
-                        Verdict::Starved => {
-                            if stalled > STARVED_LIMIT {
-                                return Err(ProcessError::Failed(format!(
-                                    "the run made no progress for {:.0} s {at}: the machine is \
-                                     too busy for it (its processes wait for a CPU)",
-                                    stalled.as_secs_f64()
-                                )));
-                            }
-                            // A busy machine, not a broken run: look again after STALL.
-                            stall.moved(now);
+            Some(s) if now.duration_since(s.at) < LOOK_WINDOW => self.suspicion = Some(s),
+            Some(s) => {
+                let looks = sup.look(&self.watches);
+                let stalled = now.duration_since(self.last_tick_at);
+                match sup.judge_stall(
+                    &s.looks,
+                    &looks,
+                    stalled,
+                    &at,
+                    &sup.external_holders(&self.watches),
+                )? {
+                    Verdict::Starved => {
+                        if stalled > STARVED_LIMIT {
+                            return Err(ProcessError::Failed(format!(
+                                "the run made no progress for {:.0} s {at}: the machine is \
+                                 too busy for it (its processes wait for a CPU)",
+                                stalled.as_secs_f64()
+                            )));
                         }
-                        _ => suspicion = Some(Suspicion { at: now, looks }),
+                        // A busy machine, not a broken run: look again after STALL.
+                        self.stall.moved(now);
                     }
+                    _ => self.suspicion = Some(Suspicion { at: now, looks }),
                 }
             }
         }
-        if heartbeat.due(now) {
-            entry.tick = next;
-            let _ = entry.store();
-        }
-        let nap = match sup.pace {
-            Pace::Max => Duration::from_millis(2),
-            Pace::Scaled(f) => Duration::from_secs_f64((dt / f).clamp(0.001, 0.010)),
-        };
-        std::thread::sleep(nap);
+        Ok(())
     }
 }
 
