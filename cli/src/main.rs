@@ -4,7 +4,7 @@
 //! Every error is one line on stderr; exit codes: 0 ok, 2 invalid input (nothing started),
 //! 3 runtime failure, 130 SIGINT, 143 SIGTERM.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -29,72 +29,11 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a scenario (the embedded paper scenario if none is given).
-    Run {
-        /// Scenario TOML file.
-        scenario: Option<PathBuf>,
-        #[arg(long, value_enum, default_value_t = EngineKind::Processes)]
-        engine: EngineKind,
-        /// max (as fast as possible), realtime, or a factor such as 5x (process engine).
-        #[arg(long, default_value = "max")]
-        pace: String,
-        /// Replace the scenario's seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Shorten (or lengthen) the run to S seconds; the metrics window is clipped.
-        #[arg(long, value_name = "S", allow_negative_numbers = true)]
-        duration: Option<f64>,
-        /// Merge a file of [[fault]] entries into the scenario.
-        #[arg(long, value_name = "FILE")]
-        faults: Option<PathBuf>,
-        /// Run folder (created, or an existing empty folder).
-        #[arg(long, value_name = "DIR")]
-        out: Option<PathBuf>,
-        /// Write into a non-empty --out folder.
-        #[arg(long)]
-        force: bool,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-        /// Skip the figures and report.html at the end.
-        #[arg(long)]
-        no_report: bool,
-        /// Serve the run live to Foxglove (its WebSocket protocol) on ADDR, loopback by default;
-        /// give an address as --live=HOST:PORT (port 0: any free port, printed).
-        #[arg(
-            long,
-            value_name = "ADDR",
-            num_args = 0..=1,
-            require_equals = true,
-            default_missing_value = shoal_orchestrator::record::live::DEFAULT_ADDR
-        )]
-        live: Option<String>,
-        /// Outside readers (taps, docs/protocol.md) each of states, records, channel-events and
-        /// deliveries admits (process engine), at most 64.
-        #[arg(long, value_name = "N", default_value_t = shoal_processes::ipc::DEFAULT_TAPS)]
-        taps: usize,
-        /// With --live: start the run only once a viewer subscribed to a topic.
-        #[arg(long, requires = "live")]
-        wait_viewer: bool,
-        /// Drive vehicle NAME from outside (process engine; repeatable): the run starts no agent
-        /// for it and waits for one to join (`shoal agent --join`, or your own, docs/protocol.md).
-        #[arg(long, value_name = "NAME")]
-        external: Vec<String>,
-        /// How long start-up waits for each external vehicle's agent to join, s.
-        #[arg(long, value_name = "S", default_value_t = shoal_processes::DEFAULT_JOIN_TIMEOUT.as_secs_f64())]
-        join_timeout: f64,
-        /// How long an external agent may take over one tick before the run declares it gone, s.
-        #[arg(long, value_name = "S", default_value_t = shoal_processes::DEFAULT_TICK_TIMEOUT.as_secs_f64())]
-        external_timeout: f64,
-        /// Open the run to the network over zenoh at ENDPOINT (process engine; a build with the
-        /// `zenoh` feature): its taps go out under shoal/<run id>/…, and an external vehicle's
-        /// agent may join from another host with `shoal agent --join … --connect ENDPOINT`.
-        #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, require_equals = true,
-              default_missing_value = DEFAULT_LISTEN)]
-        listen: Option<String>,
-    },
+    Run(RunArgs),
     /// Validate a scenario and print its resolved summary.
     Check {
-        /// Scenario TOML file.
+        /// Scenario TOML file, or `paper`: the embedded paper scenario (unless a file of that
+        /// name is here).
         scenario: PathBuf,
     },
     /// Figures (PNG and SVG) and a self-contained report.html for a run folder.
@@ -123,30 +62,7 @@ enum Command {
     },
     /// Drive an external vehicle of a running simulation with the built-in agent (DAFTC or open
     /// loop, as its scenario says): `shoal agent --join RUN_ID --vehicle NAME`.
-    Agent {
-        /// The run to join (`shoal ps` lists them).
-        #[arg(long, value_name = "RUN_ID", requires = "vehicle", conflicts_with_all = ["id", "run"])]
-        join: Option<String>,
-        /// The vehicle to drive, by its scenario name (e.g. "USV 2").
-        #[arg(long, value_name = "NAME", requires = "join")]
-        vehicle: Option<String>,
-        /// Role: the node id of an agent the orchestrator starts.
-        #[arg(long, hide = true, requires = "run")]
-        id: Option<u32>,
-        /// Role: the run id of an agent the orchestrator starts.
-        #[arg(long, hide = true, requires = "id")]
-        run: Option<String>,
-        /// Join over zenoh through the run's bridge at ENDPOINT (a run started with --listen;
-        /// a build with the `zenoh` feature) instead of over this machine's shared memory.
-        #[arg(long, value_name = "ENDPOINT", requires_all = ["join", "secret"])]
-        connect: Option<String>,
-        /// With --connect: the vehicle's secret, as the run printed it (vehicle-<id>:<password>).
-        #[arg(long, value_name = "SECRET", requires = "connect")]
-        secret: Option<String>,
-        /// Test hook: the protocol version the join claims.
-        #[arg(long, hide = true, default_value_t = shoal_protocol::PROTOCOL_VERSION)]
-        protocol_version: u32,
-    },
+    Agent(AgentArgs),
     /// Role: the zenoh bridge of a run opened with --listen (started by `shoal run`).
     #[command(hide = true)]
     Bridge {
@@ -161,16 +77,99 @@ enum Command {
     Lab(shoal_lab::cli::LabCommand),
 }
 
+// No doc comment: clap would take it for the subcommand's about text instead of the variant's.
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Scenario TOML file, or `paper`: the embedded paper scenario (unless a file of that name
+    /// is here; no scenario runs it too).
+    scenario: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = EngineKind::Processes)]
+    engine: EngineKind,
+    /// max (as fast as possible), realtime, or a factor such as 5x (process engine).
+    #[arg(long, default_value = "max")]
+    pace: String,
+    /// Replace the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Shorten (or lengthen) the run to S seconds; the metrics window is clipped.
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    duration: Option<f64>,
+    /// Merge a file of [[fault]] entries into the scenario.
+    #[arg(long, value_name = "FILE")]
+    faults: Option<PathBuf>,
+    /// Run folder (created, or an existing empty folder).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write into a non-empty --out folder.
+    #[arg(long)]
+    force: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Skip the figures and report.html at the end.
+    #[arg(long)]
+    no_report: bool,
+    /// Serve the run live to Foxglove (its WebSocket protocol) on ADDR, loopback by default;
+    /// give an address as --live=HOST:PORT, with the `=` (port 0: any free port, printed).
+    // Some(None): given without a value, which means the default address.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true)]
+    live: Option<Option<String>>,
+    /// Outside readers (taps, docs/protocol.md) each of states, records, channel-events and
+    /// deliveries admits (process engine), at most 64.
+    #[arg(long, value_name = "N", default_value_t = shoal_processes::ipc::DEFAULT_TAPS)]
+    taps: usize,
+    /// With --live: start the run only once a viewer subscribed to a topic.
+    #[arg(long, requires = "live")]
+    wait_viewer: bool,
+    /// Drive vehicle NAME from outside (process engine; repeatable): the run starts no agent
+    /// for it and waits for one to join (`shoal agent --join`, or your own, docs/protocol.md).
+    #[arg(long, value_name = "NAME")]
+    external: Vec<String>,
+    /// How long start-up waits for each external vehicle's agent to join, s.
+    #[arg(long, value_name = "S", default_value_t = shoal_processes::DEFAULT_JOIN_TIMEOUT.as_secs_f64())]
+    join_timeout: f64,
+    /// How long an external agent may take over one tick before the run declares it gone, s.
+    #[arg(long, value_name = "S", default_value_t = shoal_processes::DEFAULT_TICK_TIMEOUT.as_secs_f64())]
+    external_timeout: f64,
+    /// Open the run to the network over zenoh at ENDPOINT (process engine; a build with the
+    /// `zenoh` feature): its taps go out under shoal/<run id>/…, and an external vehicle's
+    /// agent may join from another host with `shoal agent --join … --connect ENDPOINT`. Give
+    /// an endpoint as --listen=ENDPOINT, with the `=` (default: tcp/127.0.0.1:7447).
+    // Some(None): given without a value, which means DEFAULT_LISTEN.
+    #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, require_equals = true)]
+    listen: Option<Option<String>>,
+}
+
+// No doc comment, as for RunArgs.
+#[derive(clap::Args)]
+struct AgentArgs {
+    /// The run to join (`shoal ps` lists them).
+    #[arg(long, value_name = "RUN_ID", requires = "vehicle", conflicts_with_all = ["id", "run"])]
+    join: Option<String>,
+    /// The vehicle to drive, by its scenario name (e.g. "USV 2").
+    #[arg(long, value_name = "NAME", requires = "join")]
+    vehicle: Option<String>,
+    /// Role: the node id of an agent the orchestrator starts.
+    #[arg(long, hide = true, requires = "run")]
+    id: Option<u32>,
+    /// Role: the run id of an agent the orchestrator starts.
+    #[arg(long, hide = true, requires = "id")]
+    run: Option<String>,
+    /// Join over zenoh through the run's bridge at ENDPOINT (a run started with --listen;
+    /// a build with the `zenoh` feature) instead of over this machine's shared memory.
+    #[arg(long, value_name = "ENDPOINT", requires_all = ["join", "secret"])]
+    connect: Option<String>,
+    /// With --connect: the vehicle's secret, as the run printed it (vehicle-<id>:<password>).
+    #[arg(long, value_name = "SECRET", requires = "connect")]
+    secret: Option<String>,
+    /// Test hook: the protocol version the join claims.
+    #[arg(long, hide = true, default_value_t = shoal_protocol::PROTOCOL_VERSION)]
+    protocol_version: u32,
+}
+
 fn invalid(msg: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {msg}");
     ExitCode::from(2)
-}
-
-fn load(path: Option<&PathBuf>) -> Result<Scenario, ExitCode> {
-    match path {
-        Some(p) => Scenario::load(p).map_err(invalid),
-        None => Scenario::paper().map_err(invalid),
-    }
 }
 
 fn main() -> ExitCode {
@@ -184,31 +183,11 @@ fn main() -> ExitCode {
         }
     };
     match cli.command {
-        Command::Check { scenario } => match Scenario::load(&scenario) {
-            Ok(sc) => {
-                out!("{}", sc.summary());
-                // The plausibility notes and the feasibility verdict, as a run prints them.
-                for note in checks::before_run(&sc) {
-                    out!("note: {note}");
-                }
-                out!("ok: {} is valid", scenario.display());
-                ExitCode::SUCCESS
-            }
-            Err(e) => invalid(e),
-        },
+        Command::Run(args) => run_subcommand(args),
+        Command::Check { scenario } => check_subcommand(&scenario),
         Command::Lab(lab) => shoal_lab::cli::run(lab),
         Command::Ps { json } => ExitCode::from(shoal_orchestrator::live::ps_main(json)),
-        Command::Report { run_dir } => match shoal_orchestrator::report::write_report(&run_dir) {
-            Ok(summary) => {
-                out!(
-                    "wrote {} ({} figures)",
-                    summary.html.display(),
-                    summary.figures.len()
-                );
-                ExitCode::SUCCESS
-            }
-            Err(e) => invalid(e),
-        },
+        Command::Report { run_dir } => report_subcommand(&run_dir),
         Command::Inject { run_id, fault } => {
             ExitCode::from(shoal_orchestrator::live::inject_main(&run_id, &fault))
         }
@@ -217,138 +196,200 @@ fn main() -> ExitCode {
         Command::Channel { run } => {
             ExitCode::from(roles::main("channel", ChildRole::Channel, &run))
         }
-        Command::Agent {
-            join,
-            vehicle,
-            id,
-            run,
-            connect,
-            secret,
-            protocol_version,
-        } => match (join, vehicle, id, run) {
-            (Some(run_id), Some(vehicle), _, _) => match (connect, secret) {
-                (Some(endpoint), Some(secret)) => {
-                    remote_join(&run_id, &vehicle, &endpoint, &secret, protocol_version)
-                }
-                _ => ExitCode::from(roles::join_main(&run_id, &vehicle, protocol_version)),
-            },
-            (_, _, Some(id), Some(run)) => {
-                ExitCode::from(roles::main("agent", ChildRole::Agent { id }, &run))
+        Command::Agent(args) => agent_subcommand(args),
+    }
+}
+
+fn check_subcommand(scenario: &Path) -> ExitCode {
+    match Scenario::load_named(scenario) {
+        Ok(sc) => {
+            out!("{}", sc.summary());
+            // The plausibility notes and the feasibility verdict, as a run prints them.
+            for note in checks::before_run(&sc) {
+                out!("note: {note}");
             }
-            _ => invalid("agent: give --join RUN_ID --vehicle NAME (shoal ps lists the runs)"),
+            out!("ok: {} is valid", scenario.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => invalid(e),
+    }
+}
+
+fn report_subcommand(run_dir: &Path) -> ExitCode {
+    match shoal_orchestrator::report::write_report(run_dir) {
+        Ok(summary) => {
+            out!(
+                "wrote {} ({} figures)",
+                summary.html.display(),
+                summary.figures.len()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => invalid(e),
+    }
+}
+
+/// `shoal agent`: one that joins a run from outside (over shared memory or, with --connect,
+/// over zenoh), or the role of an agent the orchestrator started.
+fn agent_subcommand(args: AgentArgs) -> ExitCode {
+    match (args.join, args.vehicle, args.id, args.run) {
+        (Some(run_id), Some(vehicle), _, _) => match (args.connect, args.secret) {
+            (Some(endpoint), Some(secret)) => {
+                remote_join(&run_id, &vehicle, &endpoint, &secret, args.protocol_version)
+            }
+            _ => ExitCode::from(roles::join_main(&run_id, &vehicle, args.protocol_version)),
         },
-        Command::Run {
-            scenario,
-            engine,
-            pace,
-            seed,
-            duration,
-            faults,
-            out,
-            force,
-            quiet,
-            no_report,
-            live,
-            taps,
-            wait_viewer,
-            external,
-            join_timeout,
-            external_timeout,
-            listen,
-        } => {
-            if listen.is_some() {
-                if !cfg!(feature = "zenoh") {
-                    return invalid(WITHOUT_ZENOH);
-                }
-                if engine == EngineKind::Inline {
-                    return invalid(
-                        "--listen needs the process engine (the bridge is a tap of its services); drop --engine inline",
-                    );
-                }
-            }
-            let pace = match Pace::parse(&pace) {
-                Ok(p) => p,
-                Err(e) => return invalid(e),
-            };
-            if taps > shoal_processes::ipc::MAX_TAPS {
-                return invalid(format!(
-                    "--taps {taps}: at most {} outside readers",
-                    shoal_processes::ipc::MAX_TAPS
-                ));
-            }
-            let live = match live.as_deref().map(str::parse::<std::net::SocketAddr>) {
-                None => None,
-                Some(Ok(a)) => Some(a),
-                Some(Err(e)) => {
-                    return invalid(format!(
-                        "--live={}: not an address HOST:PORT ({e})",
-                        live.unwrap_or_default()
-                    ));
-                }
-            };
-            let mut sc = match load(scenario.as_ref()) {
-                Ok(s) => s,
-                Err(code) => return code,
-            };
-            if let Some(f) = &faults
-                && let Err(e) = sc.merge_faults_file(f)
-            {
-                return invalid(e);
-            }
-            if let Some(s) = seed
-                && let Err(e) = sc.set_seed(s)
-            {
-                return invalid(e);
-            }
-            let mut notes = Vec::new();
-            if let Some(d) = duration {
-                match sc.clip_duration(d) {
-                    Ok(n) => notes = n,
-                    Err(e) => return invalid(e),
-                }
-            }
-            if engine == EngineKind::Processes {
-                // The leader's agent and one per vehicle: refused before anything is created.
-                let agents = sc.vehicles.len() as u64 + 1;
-                let limits = shoal_processes::capacity::machine_limits();
-                if let Err(e) = shoal_processes::capacity::check(agents, limits) {
-                    return invalid(e);
-                }
-            }
-            let external =
-                match external_agents(&sc, &external, engine, join_timeout, external_timeout) {
-                    Ok(x) => x,
-                    Err(e) => return invalid(e),
-                };
-            notes.extend(checks::before_run(&sc));
-            let req = RunRequest {
-                scenario: sc,
-                engine,
-                pace,
-                out,
-                force,
-                quiet,
-                notes,
-                report: !no_report,
-                live,
-                wait_viewer,
-                listen: match listen {
-                    None => None,
-                    Some(endpoint) => {
-                        match shoal_processes::access::Listen::new(&endpoint, &external.ids) {
-                            Ok(l) => Some(l),
-                            Err(e) => {
-                                return invalid(format!("--listen: drawing its secrets: {e}"));
-                            }
-                        }
-                    }
-                },
-                taps,
-                external,
-            };
-            run_command(req)
+        (_, _, Some(id), Some(run)) => {
+            ExitCode::from(roles::main("agent", ChildRole::Agent { id }, &run))
+        }
+        _ => invalid("agent: give --join RUN_ID --vehicle NAME (shoal ps lists the runs)"),
+    }
+}
+
+fn run_subcommand(args: RunArgs) -> ExitCode {
+    match run_request(args) {
+        Ok(req) => run_command(req),
+        Err(code) => code,
+    }
+}
+
+/// Everything `shoal run` checks before it creates anything, in the order it reports it.
+fn run_request(args: RunArgs) -> Result<RunRequest, ExitCode> {
+    misplaced_value(&args).map_err(invalid)?;
+    let listen = args
+        .listen
+        .clone()
+        .map(|l| l.unwrap_or_else(|| DEFAULT_LISTEN.to_string()));
+    if listen.is_some() {
+        if !cfg!(feature = "zenoh") {
+            return Err(invalid(WITHOUT_ZENOH));
+        }
+        if args.engine == EngineKind::Inline {
+            return Err(invalid(
+                "--listen needs the process engine (the bridge is a tap of its services); drop --engine inline",
+            ));
         }
     }
+    let pace = Pace::parse(&args.pace).map_err(invalid)?;
+    if args.taps > shoal_processes::ipc::MAX_TAPS {
+        return Err(invalid(format!(
+            "--taps {}: at most {} outside readers",
+            args.taps,
+            shoal_processes::ipc::MAX_TAPS
+        )));
+    }
+    let live = live_addr(args.live.as_ref()).map_err(invalid)?;
+    let (sc, mut notes) = scenario_of(&args)?;
+    let external = external_agents(
+        &sc,
+        &args.external,
+        args.engine,
+        args.join_timeout,
+        args.external_timeout,
+    )
+    .map_err(invalid)?;
+    notes.extend(checks::before_run(&sc));
+    let listen = match listen {
+        None => None,
+        Some(endpoint) => Some(
+            shoal_processes::access::Listen::new(&endpoint, &external.ids)
+                .map_err(|e| invalid(format!("--listen: drawing its secrets: {e}")))?,
+        ),
+    };
+    Ok(RunRequest {
+        scenario: sc,
+        engine: args.engine,
+        pace,
+        out: args.out,
+        force: args.force,
+        quiet: args.quiet,
+        notes,
+        report: !args.no_report,
+        live,
+        wait_viewer: args.wait_viewer,
+        listen,
+        taps: args.taps,
+        external,
+    })
+}
+
+/// Where `--live` serves, if it was given.
+fn live_addr(live: Option<&Option<String>>) -> Result<Option<std::net::SocketAddr>, String> {
+    let Some(addr) = live else {
+        return Ok(None);
+    };
+    let addr = addr.as_deref().unwrap_or(LIVE_ADDR);
+    addr.parse()
+        .map(Some)
+        .map_err(|e| format!("--live={addr}: not an address HOST:PORT ({e})"))
+}
+
+/// The scenario to run with `--faults`, `--seed` and `--duration` applied (and the notes
+/// `--duration` has), if this machine can hold its processes.
+fn scenario_of(args: &RunArgs) -> Result<(Scenario, Vec<String>), ExitCode> {
+    let mut sc = match &args.scenario {
+        Some(p) => Scenario::load_named(p),
+        None => Scenario::paper(),
+    }
+    .map_err(invalid)?;
+    if let Some(f) = &args.faults {
+        sc.merge_faults_file(f).map_err(invalid)?;
+    }
+    if let Some(s) = args.seed {
+        sc.set_seed(s).map_err(invalid)?;
+    }
+    let mut notes = Vec::new();
+    if let Some(d) = args.duration {
+        notes = sc.clip_duration(d).map_err(invalid)?;
+    }
+    if args.engine == EngineKind::Processes {
+        // The leader's agent and one per vehicle: refused before anything is created.
+        let agents = sc.vehicles.len() as u64 + 1;
+        let limits = shoal_processes::capacity::machine_limits();
+        shoal_processes::capacity::check(agents, limits).map_err(invalid)?;
+    }
+    Ok((sc, notes))
+}
+
+/// `--listen ENDPOINT` or `--live ADDR` with a space: both take an optional value, which needs
+/// the `=`, so clap gave the flag its default and the value to the scenario. Caught when the
+/// scenario is no file and its name looks like what the flag takes.
+fn misplaced_value(args: &RunArgs) -> Result<(), String> {
+    let Some(path) = &args.scenario else {
+        return Ok(());
+    };
+    let (Some(value), false) = (path.to_str(), path.exists()) else {
+        return Ok(());
+    };
+    let bare_listen = matches!(args.listen, Some(None));
+    let bare_live = matches!(args.live, Some(None));
+    let endpoint = ["tcp/", "tls/", "udp/"]
+        .iter()
+        .any(|p| value.starts_with(p));
+    let flag = match (bare_listen, bare_live) {
+        (true, true) if endpoint => "--listen",
+        (true, true) if is_host_port(value) => "--live",
+        (true, false) if endpoint || is_host_port(value) => "--listen",
+        (false, true) if endpoint || is_host_port(value) => "--live",
+        _ => return Ok(()),
+    };
+    Err(format!(
+        "{flag} takes its value with '=': did you mean {flag}={value}?"
+    ))
+}
+
+/// `127.0.0.1:8765`, `[::1]:8765` or `localhost:8765`.
+fn is_host_port(s: &str) -> bool {
+    if s.parse::<std::net::SocketAddr>().is_ok() {
+        return true;
+    }
+    s.rsplit_once(':').is_some_and(|(host, port)| {
+        !host.is_empty()
+            && host
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '.' || c == '-')
+            && port.parse::<u16>().is_ok()
+    })
 }
 
 /// The vehicles driven from outside: the scenario's `external = true` ones and every
@@ -470,6 +511,9 @@ fn run_command(req: RunRequest) -> ExitCode {
 
 /// Where `shoal run --listen` listens when no endpoint is given: loopback only.
 const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+/// Where `shoal run --live` serves when no address is given.
+const LIVE_ADDR: &str = shoal_orchestrator::record::live::DEFAULT_ADDR;
 
 const WITHOUT_ZENOH: &str = "this shoal was built without the zenoh feature: build it with \
                              `cargo build --release --features zenoh`";

@@ -425,3 +425,64 @@ fn implausible_values_are_noted_before_the_run_and_in_metrics() {
         describe(&check)
     );
 }
+
+/// `--listen` and `--live` take an optional value, so with a space clap hands the value to the
+/// scenario argument: the run says how to write it instead of failing to read a file.
+#[test]
+fn listen_and_live_with_a_space_say_the_value_needs_the_equals_sign() {
+    for (args, line) in [
+        (
+            ["run", "--listen", "tcp/127.0.0.1:7447"],
+            "error: --listen takes its value with '=': did you mean --listen=tcp/127.0.0.1:7447?",
+        ),
+        (
+            ["run", "--live", "127.0.0.1:8765"],
+            "error: --live takes its value with '=': did you mean --live=127.0.0.1:8765?",
+        ),
+    ] {
+        let out = shoal(&args, Duration::from_secs(10));
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", describe(&out));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(error_line(&stderr), line, "{args:?}");
+        assert!(!stderr.contains("cannot read"), "{stderr}");
+    }
+    // A missing scenario that looks like no address is still a file that cannot be read.
+    let out = shoal(
+        &["run", "--live", "no-such-scenario.toml"],
+        Duration::from_secs(10),
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        error_line(&stderr).starts_with("error: no-such-scenario.toml: cannot read: "),
+        "{stderr}"
+    );
+}
+
+/// `paper` names the embedded scenario for `shoal check` as for `shoal run`; a file of that
+/// name in the current folder wins.
+#[test]
+fn check_paper_is_the_embedded_scenario_unless_a_file_is_called_so() {
+    let out = shoal(&["check", "paper"], Duration::from_secs(10));
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("scenario \"paper\""), "{stdout}");
+    assert!(stdout.contains("ok: paper is valid"), "{stdout}");
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::write(
+        dir.path().join("paper"),
+        "name = \"mine\"\n\n[[vehicle]]\nid = 1\nname = \"A\"\nkind = \"usv\"\nmodel = \"otter\"\n\
+         offset_ned_m = [-20.0, 0.0, 0.0]\nspread_m = 5.0\n",
+    )
+    .expect("write");
+    let out = Command::new(shoal_tests::shoal_bin())
+        .args(["check", "paper"])
+        .current_dir(dir.path())
+        .output()
+        .expect("shoal runs");
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("scenario \"mine\""), "{stdout}");
+    assert!(stdout.contains("ok: paper is valid"), "{stdout}");
+}
