@@ -42,6 +42,31 @@ spread_m = 5.0
 "#;
 
 #[test]
+fn paper_by_name_is_the_embedded_scenario_unless_a_file_is_there() {
+    // The test's working folder is the crate's, which has no file called `paper`.
+    assert!(!Path::new(PAPER).exists());
+    let named = Scenario::load_named(PAPER).expect("the embedded scenario by name");
+    assert_eq!(named, Scenario::paper().expect("embedded paper.toml"));
+    // Any other name that is no file is a file that cannot be read, as before.
+    let e = Scenario::load_named("no-such-scenario").expect_err("no such file");
+    assert!(
+        e.to_string().starts_with("no-such-scenario: cannot read: "),
+        "{e}"
+    );
+    // A path that exists is read as the file it is.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = dir.path().join(PAPER);
+    std::fs::write(&file, MINIMAL).expect("write");
+    assert_eq!(
+        Scenario::load_named(&file)
+            .expect("the file")
+            .vehicles
+            .len(),
+        1
+    );
+}
+
+#[test]
 fn paper_is_spec_section_3() {
     let s = Scenario::paper().expect("embedded paper.toml");
     assert_eq!(s.name, "paper");
@@ -617,7 +642,7 @@ fn with_set_replaces_one_key() {
 #[test]
 fn graph_helpers() {
     let s = Scenario::paper().unwrap();
-    let g = validate::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
+    let g = graph::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
     // Fully connected: the leader to every follower, every follower to every other, none into
     // the leader.
     for from in 0..=5u32 {
@@ -644,7 +669,7 @@ tau_schedule = [{ at_s = 0.0, tau = [10.0, 0.0, 0.0, 0.0, 0.0, 0.0] }]
 "#;
     let s = Scenario::from_toml_str(text, "ol.toml").unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(s.followers().count(), 0);
-    let g = validate::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
+    let g = graph::base_graph(s.topology.edges.as_deref(), &s.vehicles).unwrap();
     assert!(
         !g.has_link(0, 1),
         "an open_loop vehicle is not in the graph"
