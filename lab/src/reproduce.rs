@@ -1356,3 +1356,270 @@ mod tests {
         );
     }
 }
+
+
+/// The document rendered from fixed, hand-shaped results, byte for byte against the fixtures in
+/// `lab/tests/fixtures/` (captured from the render before its prose moved to the template).
+/// `SHOAL_BLESS=1 cargo test -p shoal-lab reproduce` rewrites them after a deliberate change.
+#[cfg(test)]
+mod fixed {
+    use super::*;
+
+    /// One real run each of the paper, thrust-limited and sparse scenarios (seed 1): the shape
+    /// of the metrics (followers, faults, feasibility verdict), whose figures are then set here.
+    const BASES: &str = include_str!("../tests/fixtures/reproduce-bases.json");
+
+    struct Bases {
+        paper: Metrics,
+        limited: Metrics,
+        sparse: Metrics,
+    }
+
+    fn bases() -> Bases {
+        let v: Vec<Metrics> = serde_json::from_str(BASES).expect("fixture");
+        let [paper, limited, sparse] = <[Metrics; 3]>::try_from(v).expect("three runs");
+        Bases {
+            paper,
+            limited,
+            sparse,
+        }
+    }
+
+    /// The base run with its figures set from a level `x` in [0, 1) and an RMSE scale.
+    fn shaped(base: &Metrics, x: f64, scale: f64) -> Metrics {
+        let mut m = base.clone();
+        let duration = m.duration_s;
+        let mut total = 0;
+        for (i, f) in m.followers.iter_mut().enumerate() {
+            let r = scale * (0.5 + x) * (1.0 + 0.1 * i as f64);
+            f.rmse_m = Some(r);
+            f.mae_m = Some(0.8 * r);
+            f.max_error_m = Some(3.0 * r);
+            f.triggers = 40 + (x * 300.0) as u64 + 7 * i as u64;
+            f.mean_trigger_interval_s = Some(duration / f.triggers as f64);
+            total += f.triggers;
+            for b in f.bhat_peak.iter_mut() {
+                *b *= 0.5 + x;
+            }
+            if let Some(sat) = f.saturated_s.as_mut() {
+                for v in sat.iter_mut() {
+                    *v = *v * (0.5 + x) + x;
+                }
+            }
+            for l in f.lambda_hat_final.iter_mut() {
+                *l = (*l - 0.05 * x).min(1.0);
+            }
+            for t in f.tau_peak.iter_mut() {
+                *t *= 1.0 + x;
+            }
+        }
+        m.communication.follower_triggers = total;
+        m.communication.reduction =
+            Some(1.0 - total as f64 / m.communication.periodic_baseline.max(1) as f64);
+        for f in m.faults.iter_mut() {
+            f.peak_error_m = Some(0.1 + 0.2 * x);
+            f.noise_m = Some(0.05 + 0.1 * x);
+            f.response = Some(x > 0.2);
+            f.recovery_s = (x > 0.2).then_some(5.0 + 20.0 * x);
+            f.bhat_shift = Some(4.0 + x);
+            f.lambda_hat_after = Some(0.7 + 0.1 * x);
+        }
+        m
+    }
+
+    /// Every setting × seed as `sweep::plan` orders them; `scale` per setting, `fails` picks the
+    /// runs that diverge.
+    fn runs(
+        base: &Metrics,
+        settings: &[Setting],
+        seeds: &[u64],
+        salt: u64,
+        scale: &dyn Fn(&Setting) -> f64,
+        fails: &dyn Fn(usize, u64) -> bool,
+    ) -> Vec<SweepRun> {
+        let mut out = Vec::new();
+        for (si, setting) in settings.iter().enumerate() {
+            for &seed in seeds {
+                let index = out.len();
+                let x = ((salt * 31 + si as u64 * 17 + seed * 7) % 23) as f64 / 23.0;
+                let outcome = if fails(si, seed) {
+                    Err(format!("diverged at t = {} s", 10 + si))
+                } else {
+                    let mut m = shaped(base, x, scale(setting));
+                    m.seed = seed;
+                    Ok(m)
+                };
+                out.push(SweepRun {
+                    index,
+                    setting: setting.clone(),
+                    seed,
+                    outcome,
+                });
+            }
+        }
+        out
+    }
+
+    fn value<'a>(st: &'a Setting, key: &str) -> &'a str {
+        st.iter().find(|(k, _)| k == key).map_or("", |(_, v)| v)
+    }
+
+    /// Every goal met, a DETM setting under the bound, a few diverged runs.
+    fn met() -> StudyResults {
+        let b = bases();
+        let seeds = vec![1, 2, 3];
+        let never = |_: usize, _: u64| false;
+        let flat = |s: f64| move |_: &Setting| s;
+        StudyResults {
+            paper: runs(&b.paper, &[Vec::new()], &seeds, 1, &flat(0.05), &never),
+            limited: runs(&b.limited, &limited_settings(), &seeds, 2, &flat(0.08), &never),
+            consensus_paper: runs(&b.paper, &consensus_settings(), &seeds, 3, &flat(0.2), &never),
+            consensus_sparse: runs(
+                &b.sparse,
+                &consensus_settings(),
+                &seeds,
+                4,
+                &flat(0.6),
+                &never,
+            ),
+            triggers: runs(&b.paper, &trigger_settings(), &seeds, 5, &flat(0.1), &|i, s| {
+                i == 5 && s == 2
+            }),
+            detm: runs(
+                &b.paper,
+                &sweep::settings(&detm_axes()),
+                &seeds,
+                6,
+                &|st| {
+                    if value(st, "trigger.alpha") == "0.25" {
+                        0.05
+                    } else {
+                        0.3
+                    }
+                },
+                &|i, s| i == 3 && s == 3,
+            ),
+            sparse: runs(
+                &b.sparse,
+                &sweep::settings(&sparse_axes()),
+                &seeds,
+                7,
+                &flat(0.3),
+                &|i, s| i == 2 && s == 1,
+            ),
+            probes: runs(&b.paper, &probe_settings(), &seeds, 8, &flat(0.1), &never),
+            seeds,
+            elapsed_s: 1234.5,
+        }
+    }
+
+    /// Goals missed: follower RMSEs above the bound, no DETM setting under it, a diverged
+    /// thrust-limited run, no feasibility shortfall, every sparse run finished.
+    fn missed() -> StudyResults {
+        let b = bases();
+        let seeds = vec![4, 5];
+        let never = |_: usize, _: u64| false;
+        let flat = |s: f64| move |_: &Setting| s;
+        let mut limited = b.limited.clone();
+        limited.feasibility.clear();
+        StudyResults {
+            paper: runs(&b.paper, &[Vec::new()], &seeds, 11, &flat(0.2), &never),
+            limited: runs(&limited, &limited_settings(), &seeds, 12, &flat(0.3), &|i, s| {
+                i == 0 && s == 5
+            }),
+            consensus_paper: runs(&b.paper, &consensus_settings(), &seeds, 13, &flat(0.6), &never),
+            consensus_sparse: runs(
+                &b.sparse,
+                &consensus_settings(),
+                &seeds,
+                14,
+                &flat(1.5),
+                &|i, s| i == 1 && s == 4,
+            ),
+            triggers: runs(&b.paper, &trigger_settings(), &seeds, 15, &flat(0.4), &never),
+            detm: runs(
+                &b.paper,
+                &sweep::settings(&detm_axes()),
+                &seeds,
+                16,
+                &flat(0.3),
+                &|i, _| i == 0,
+            ),
+            sparse: runs(
+                &b.sparse,
+                &sweep::settings(&sparse_axes()),
+                &seeds,
+                17,
+                &flat(0.3),
+                &never,
+            ),
+            probes: runs(&b.paper, &probe_settings(), &seeds, 18, &flat(0.5), &never),
+            seeds,
+            elapsed_s: 60.0,
+        }
+    }
+
+    /// No run of the paper scenario finished.
+    fn none_finished() -> StudyResults {
+        let b = bases();
+        let seeds = vec![7, 8];
+        StudyResults {
+            paper: runs(&b.paper, &[Vec::new()], &seeds, 21, &|_| 0.1, &|_, _| true),
+            limited: Vec::new(),
+            consensus_paper: Vec::new(),
+            consensus_sparse: Vec::new(),
+            triggers: Vec::new(),
+            detm: Vec::new(),
+            sparse: Vec::new(),
+            probes: Vec::new(),
+            seeds,
+            elapsed_s: 1.0,
+        }
+    }
+
+    fn check(name: &str, r: &StudyResults, expected: &str) {
+        let doc = render(r, "shoal reproduce --seeds 1..3");
+        if std::env::var_os("SHOAL_BLESS").is_some() {
+            let path = format!(
+                "{}/tests/fixtures/reproduction-{name}.md",
+                env!("CARGO_MANIFEST_DIR")
+            );
+            std::fs::write(&path, &doc).expect("bless");
+            return;
+        }
+        assert!(
+            doc == expected,
+            "reproduction-{name}.md differs; first differing line: {:?}",
+            doc.lines()
+                .zip(expected.lines())
+                .find(|(a, b)| a != b)
+        );
+    }
+
+    #[test]
+    fn goals_met_render_as_before() {
+        check(
+            "met",
+            &met(),
+            include_str!("../tests/fixtures/reproduction-met.md"),
+        );
+    }
+
+    #[test]
+    fn goals_missed_render_as_before() {
+        check(
+            "missed",
+            &missed(),
+            include_str!("../tests/fixtures/reproduction-missed.md"),
+        );
+    }
+
+    #[test]
+    fn no_finished_run_renders_as_before() {
+        check(
+            "none",
+            &none_finished(),
+            include_str!("../tests/fixtures/reproduction-none.md"),
+        );
+    }
+}
