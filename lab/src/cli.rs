@@ -587,4 +587,3 @@ fn sweep_merge_command(dirs: &[PathBuf], out: &std::path::Path, force: bool) -> 
     );
     ExitCode::SUCCESS
 }
-

@@ -269,7 +269,11 @@ pub(crate) fn merge(shards: &[(PathBuf, ShardFile)]) -> Result<(Grid, Vec<SweepR
         return Err(ShardError::NoShards);
     };
     let shown = |p: &Path| p.display().to_string();
-    let ours = format!("{} (git {})", env!("CARGO_PKG_VERSION"), shoal_orchestrator::run::BUILD_GIT);
+    let ours = format!(
+        "{} (git {})",
+        env!("CARGO_PKG_VERSION"),
+        shoal_orchestrator::run::BUILD_GIT
+    );
     let layout = first.grid.layout().map_err(|reason| ShardError::Corrupt {
         dir: shown(ref_dir),
         reason,
@@ -375,9 +379,9 @@ pub(crate) fn merge(shards: &[(PathBuf, ShardFile)]) -> Result<(Grid, Vec<SweepR
 mod tests {
     use super::*;
     use crate::sweep::{self, parse_seeds, parse_set, plan, settings};
+    use shoal_engine::Stop;
     use shoal_orchestrator::metrics::Metrics;
     use shoal_orchestrator::scenario::Scenario;
-    use shoal_engine::Stop;
 
     /// The grid `paper --seeds 1..3 --set trigger.hold=zoh,formation --duration 2`, with `runs`
     /// as its results.

@@ -12,10 +12,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::{Deserialize, Serialize};
 
+use shoal_engine::Stop;
 use shoal_orchestrator::metrics::Metrics;
 use shoal_orchestrator::run::metrics_only;
 use shoal_orchestrator::scenario::Scenario;
-use shoal_engine::Stop;
 
 /// One `--set key=v1,v2,…`.
 #[derive(Debug, Clone, PartialEq)]
@@ -405,7 +405,9 @@ pub(crate) fn markdown(runs: &[SweepRun]) -> String {
         };
         let n_faults = ok.iter().map(|m| m.faults.len()).max().unwrap_or(0);
         let per_fault =
-            |get: &dyn Fn(&shoal_orchestrator::metrics::FaultMetrics) -> Option<f64>, prec: usize| -> String {
+            |get: &dyn Fn(&shoal_orchestrator::metrics::FaultMetrics) -> Option<f64>,
+             prec: usize|
+             -> String {
                 (0..n_faults)
                     .map(|i| {
                         pm(

@@ -57,10 +57,10 @@ use shoal_processes::{Pace, ProcessError, ProcessOptions};
 use shoal_protocol::VehicleState;
 
 use super::{BenchDoc, Check, Percentiles, affinity, goals, median, ns_histogram, swarm};
+use shoal_engine::{Interrupted, Stop};
 use shoal_orchestrator::metrics::Communication;
 use shoal_orchestrator::record::{Recorder, RecorderThread};
 use shoal_orchestrator::scenario::Scenario;
-use shoal_engine::{Interrupted, Stop};
 
 /// The spin and yield budgets (µs) of the lockstep's waits at full pace.
 fn lockstep_budget() -> (u64, u64) {
