@@ -190,7 +190,9 @@ pub(crate) struct Job {
 }
 
 /// Build every run's scenario first, so a bad `--set` fails before anything runs. Settings
-/// outer, seeds inner: job `i` is setting `i / seeds.len()` with seed `i % seeds.len()`.
+/// outer, seeds inner: job `i` is setting `i / seeds.len()` with seed `i % seeds.len()`. Each
+/// grid point's settings are checked together, not one by one, so that the order of the `--set`s
+/// never decides whether a valid combination is accepted.
 pub(crate) fn plan(
     base: &Scenario,
     seeds: &[u64],
@@ -198,10 +200,11 @@ pub(crate) fn plan(
 ) -> Result<Vec<Job>, String> {
     let mut jobs = Vec::new();
     for s in settings {
-        let mut sc = base.clone();
-        for (k, v) in s {
-            sc = sc.with_set(k, v).map_err(|e| e.to_string())?;
-        }
+        let sc = if s.is_empty() {
+            base.clone()
+        } else {
+            base.with_sets(s).map_err(|e| e.to_string())?
+        };
         for &seed in seeds {
             let mut run = sc.clone();
             run.set_seed(seed).map_err(|e| e.to_string())?;
@@ -683,6 +686,32 @@ mod tests {
         assert!((s - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
         assert_eq!(mean_sd(&[]), None);
         assert_eq!(pm(&[2.0], 1), "2.0 ± 0.0");
+    }
+
+    #[test]
+    fn a_grid_point_is_checked_as_a_whole_whatever_the_order_of_its_sets() {
+        let base = Scenario::paper()
+            .and_then(|s| s.with_set("control.reference", "consensus"))
+            .expect("consensus");
+        let heartbeat = "control.heartbeat_s=30";
+        let timeout = "control.neighbor_timeout_s=500";
+        for order in [[heartbeat, timeout], [timeout, heartbeat]] {
+            let axes: Vec<Axis> = order.iter().map(|a| parse_set(a).expect("set")).collect();
+            let jobs =
+                plan(&base, &[1], &settings(&axes)).unwrap_or_else(|e| panic!("{order:?}: {e}"));
+            assert_eq!(jobs.len(), 1);
+            assert_eq!(jobs[0].scenario.control.heartbeat_s, 30.0);
+            assert_eq!(jobs[0].scenario.control.neighbor_timeout_s, 500.0);
+        }
+        // Still refused when the combination is invalid, naming the key, on one line.
+        let axes =
+            [heartbeat, "control.neighbor_timeout_s=500,20"].map(|a| parse_set(a).expect("set"));
+        let e = plan(&base, &[1], &settings(&axes)).expect_err("timeout 20 < heartbeat 30");
+        assert!(
+            e.starts_with("--set control.heartbeat_s=30: control.heartbeat_s: must be below"),
+            "{e}"
+        );
+        assert_eq!(e.lines().count(), 1, "{e}");
     }
 
     #[test]

@@ -126,6 +126,37 @@ fn a_bad_set_is_refused_before_anything_runs() {
     assert!(!dir.join("sweep.csv").exists());
 }
 
+/// `--set`s valid only together (a heartbeat above the default neighbour timeout, with a longer
+/// timeout) are checked as one grid point, so their order does not matter; an invalid combination
+/// is still refused before anything runs, on one line that names the key.
+#[test]
+fn settings_valid_only_together_are_accepted_in_either_order() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let sweep = |name: &str, sets: [&str; 2]| {
+        let dir = tmp.path().join(name);
+        let mut args = vec!["sweep", "paper", "--seeds", "1", "--duration", "5"];
+        for set in ["control.reference=consensus", sets[0], sets[1]] {
+            args.extend(["--set", set]);
+        }
+        let out = shoal(
+            &[args, vec!["--out", dir.to_str().expect("path")]].concat(),
+            Duration::from_secs(120),
+        );
+        (out, dir)
+    };
+    let (heartbeat, timeout) = ("control.heartbeat_s=30", "control.neighbor_timeout_s=500");
+    for (name, sets) in [("ht", [heartbeat, timeout]), ("th", [timeout, heartbeat])] {
+        let (out, dir) = sweep(name, sets);
+        assert_eq!(out.status.code(), Some(0), "{sets:?}: {}", describe(&out));
+        let rows = csv_rows(&dir.join("sweep.csv"));
+        assert_eq!(rows.len(), 2, "one run: {rows:?}");
+    }
+    let (out, dir) = sweep("bad", [heartbeat, "control.neighbor_timeout_s=20"]);
+    let stderr = refused(&out);
+    assert!(stderr.contains("control.heartbeat_s"), "{stderr}");
+    assert!(!dir.join("sweep.csv").exists());
+}
+
 /// Start `shoal ARGS`, a sweep of `runs` runs, and send it SIGINT once two have finished, whatever
 /// the machine's speed (the sweep prints a line per finished run when stderr is not a terminal);
 /// it must exit 130. Its stderr.

@@ -88,10 +88,7 @@ impl Scenario {
     /// Merges a `--faults FILE` (only `[[fault]]` entries) into the scenario, checked like the
     /// scenario's own faults and against them; errors name that file. On error the scenario is
     /// unchanged.
-    pub fn merge_faults_file(
-        &mut self,
-        path: impl AsRef<Path>,
-    ) -> Result<(), ScenarioError> {
+    pub fn merge_faults_file(&mut self, path: impl AsRef<Path>) -> Result<(), ScenarioError> {
         let path = path.as_ref();
         let origin = path.display().to_string();
         let text = read(path, &origin)?;
@@ -221,25 +218,50 @@ impl Scenario {
     /// again. KEY is a path as in error messages (`control.k`, `vehicle[2].spread_m`, where
     /// `vehicle[i]` is the vehicle with id i + 1); VALUE is a TOML value, or else a string.
     pub fn with_set(&self, key: &str, value: &str) -> Result<Scenario, ScenarioError> {
-        let option = format!("--set {key}={value}");
-        let segs = parse_key(key).ok_or_else(|| {
-            ScenarioError::argument(
-                &option,
-                "KEY must be a dotted path such as control.k or vehicle[0].spread_m",
-            )
-        })?;
-        let parsed: toml_edit::Value = value
-            .parse()
-            .unwrap_or_else(|_| toml_edit::Value::from(value));
+        self.with_sets(&[(key, value)])
+    }
+
+    /// Several `--set KEY=VALUE`s at once, checked once all are in: settings that are only valid
+    /// together (a heartbeat above the default neighbour timeout with a longer timeout) are
+    /// accepted in any order. An error quotes the `--set` of the key it is about (all of them
+    /// when it is about another key).
+    pub fn with_sets<K: AsRef<str>, V: AsRef<str>>(
+        &self,
+        sets: &[(K, V)],
+    ) -> Result<Scenario, ScenarioError> {
+        let quoted = |key: &str, value: &str| format!("--set {key}={value}");
+        let all = sets
+            .iter()
+            .map(|(k, v)| quoted(k.as_ref(), v.as_ref()))
+            .collect::<Vec<_>>()
+            .join(" ");
         let mut doc: toml_edit::DocumentMut = self
             .to_resolved_toml()
             .parse()
-            .map_err(|e| ScenarioError::argument(&option, e))?;
-        set_path(doc.as_table_mut(), &segs, parsed)
-            .map_err(|e| ScenarioError::argument(&option, e))?;
+            .map_err(|e| ScenarioError::argument(&all, e))?;
+        for (key, value) in sets {
+            let (key, value) = (key.as_ref(), value.as_ref());
+            let option = quoted(key, value);
+            let segs = parse_key(key).ok_or_else(|| {
+                ScenarioError::argument(
+                    &option,
+                    "KEY must be a dotted path such as control.k or vehicle[0].spread_m",
+                )
+            })?;
+            let parsed: toml_edit::Value = value
+                .parse()
+                .unwrap_or_else(|_| toml_edit::Value::from(value));
+            set_path(doc.as_table_mut(), &segs, parsed)
+                .map_err(|e| ScenarioError::argument(&option, e))?;
+        }
         Scenario::from_toml_str(&doc.to_string(), &format!("{}.toml", self.name)).map_err(|e| {
             match e {
                 ScenarioError::Invalid { key, message, .. } => {
+                    let option = sets
+                        .iter()
+                        .rev()
+                        .find(|(k, _)| k.as_ref() == key)
+                        .map_or_else(|| all.clone(), |(k, v)| quoted(k.as_ref(), v.as_ref()));
                     ScenarioError::argument(&option, format!("{key}: {message}"))
                 }
                 other => other,

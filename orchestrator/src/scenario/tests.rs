@@ -609,6 +609,22 @@ fn with_set_replaces_one_key() {
         s.with_set("control.heartbeat_s", "5").is_ok(),
         "leader mode: no heartbeat"
     );
+    // Checked together, a heartbeat valid only with a longer timeout passes in either order;
+    // an invalid combination names the --set of the key it is about.
+    let (heartbeat, timeout) = (
+        ("control.heartbeat_s", "30"),
+        ("control.neighbor_timeout_s", "500"),
+    );
+    assert!(consensus.with_sets(&[heartbeat, timeout]).is_ok());
+    assert!(consensus.with_sets(&[timeout, heartbeat]).is_ok());
+    let e = consensus
+        .with_sets(&[("control.neighbor_timeout_s", "20"), heartbeat])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("--set control.heartbeat_s=30: control.heartbeat_s: must be below"),
+        "{e}"
+    );
     assert!(s.with_set("vehicle[9].spread_m", "1").is_err());
     assert!(s.with_set("a..b", "1").is_err());
     assert!(s.with_set("control.nope", "1").is_err());
