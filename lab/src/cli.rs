@@ -19,12 +19,15 @@ pub enum LabCommand {
     /// Benchmarks: the communication path, the lockstep, the channel, the live view. Prints a
     /// table, or one JSON document with --json.
     Bench {
+        /// What to measure.
         #[command(subcommand)]
         what: BenchWhat,
     },
     /// Role: the far end of a `shoal bench comm` measurement.
     #[command(hide = true, name = "bench-peer")]
     BenchPeer {
+        /// The measurement to serve, as `shoal bench comm` passes it: `comm`, then its
+        /// KEY=VALUE settings (transport, payload, wait, …).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
@@ -32,7 +35,9 @@ pub enum LabCommand {
     /// refuses to run unless PARENT is its parent, and dies with it).
     #[command(hide = true, name = "busy-loop")]
     BusyLoop {
-        #[arg(long)]
+        /// Process id of the bench that started this loop: it must be this process's parent, and
+        /// the loop exits when that process does.
+        #[arg(long, value_name = "PID")]
         parent: u32,
     },
     /// Run a grid of settings × seeds on the inline engine (all cores): sweep.csv (one row per
