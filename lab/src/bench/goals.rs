@@ -1,4 +1,4 @@
-//! The project's stated goals (README, "Speed"), the limits of the benches' checks: a check
+//! The project's stated goals (BENCHMARKS.md, "Goals"), the limits of the benches' checks: a check
 //! compares a measured figure with what the project promises, so it can fail on a slower
 //! engine, and its line says whether the goal beyond the floor is met too.
 
