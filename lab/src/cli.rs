@@ -406,6 +406,60 @@ fn bench_outcome<R>(
     }
 }
 
+/// A parsed `shoal sweep`: the grid and the jobs of this shard.
+struct SweepPlan {
+    base: Scenario,
+    seeds: Vec<u64>,
+    axes: Vec<crate::sweep::Axis>,
+    jobs: Vec<crate::sweep::Job>,
+    grid: crate::sweep::Grid,
+    shard: Option<crate::sweep::Shard>,
+    /// Of the whole plan, before the slicing: every shard of one sweep records the same one.
+    fingerprint: Option<String>,
+}
+
+/// Parse the arguments and build every run's scenario, so that a mistake is refused before
+/// anything runs.
+fn plan_sweep(
+    scenario: &str,
+    seeds: &str,
+    sets: &[String],
+    duration: Option<f64>,
+    shard: Option<&str>,
+) -> Result<SweepPlan, String> {
+    use crate::{shard as shards, sweep};
+    let shard = shard.map(sweep::Shard::parse).transpose()?;
+    let mut base = if scenario == "paper" {
+        Scenario::paper()
+    } else {
+        Scenario::load(std::path::Path::new(scenario))
+    }
+    .map_err(|e| e.to_string())?;
+    if let Some(d) = duration {
+        base.clip_duration(d).map_err(|e| e.to_string())?;
+    }
+    let seeds = sweep::parse_seeds(seeds)?;
+    let axes: Vec<sweep::Axis> = sets
+        .iter()
+        .map(|a| sweep::parse_set(a))
+        .collect::<Result<_, _>>()?;
+    let mut jobs = sweep::plan(&base, &seeds, &sweep::settings(&axes))?;
+    let grid = sweep::Grid::new(scenario, &base, &seeds, sets, duration, jobs.len());
+    let fingerprint = shard.map(|_| shards::fingerprint(&jobs));
+    if let Some(s) = shard {
+        jobs.retain(|j| s.owns(j.index));
+    }
+    Ok(SweepPlan {
+        base,
+        seeds,
+        axes,
+        jobs,
+        grid,
+        shard,
+        fingerprint,
+    })
+}
+
 fn sweep_command(
     scenario: &str,
     seeds: &str,
@@ -415,56 +469,24 @@ fn sweep_command(
     force: bool,
     shard: Option<&str>,
 ) -> ExitCode {
-    use crate::{shard as shards, sweep};
-    use std::io::IsTerminal;
-    let shard = match shard.map(sweep::Shard::parse).transpose() {
-        Ok(s) => s,
+    use crate::shard as shards;
+    let plan = match plan_sweep(scenario, seeds, sets, duration, shard) {
+        Ok(p) => p,
         Err(e) => return invalid(e),
     };
-    let mut base = match if scenario == "paper" {
-        Scenario::paper()
-    } else {
-        Scenario::load(std::path::Path::new(scenario))
-    } {
-        Ok(s) => s,
-        Err(e) => return invalid(e),
-    };
-    if let Some(d) = duration
-        && let Err(e) = base.clip_duration(d)
-    {
-        return invalid(e);
-    }
-    let seeds = match sweep::parse_seeds(seeds) {
-        Ok(s) => s,
-        Err(e) => return invalid(e),
-    };
-    let axes: Vec<sweep::Axis> = match sets.iter().map(|a| sweep::parse_set(a)).collect() {
-        Ok(a) => a,
-        Err(e) => return invalid(e),
-    };
-    let mut jobs = match sweep::plan(&base, &seeds, &sweep::settings(&axes)) {
-        Ok(j) => j,
-        Err(e) => return invalid(e),
-    };
-    let grid = sweep::Grid::new(scenario, &base, &seeds, sets, duration, jobs.len());
-    // Of the whole plan, before the slicing: every shard of one sweep records the same one.
-    let fingerprint = shard.map(|_| shards::fingerprint(&jobs));
-    if let Some(s) = shard {
-        jobs.retain(|j| s.owns(j.index));
-    }
     let id = run::new_run_id();
     let dir = match run::prepare_dir(
         out.as_deref().or(Some(
-            &PathBuf::from("runs").join(format!("sweep-{}-{id}", base.name)),
+            &PathBuf::from("runs").join(format!("sweep-{}-{id}", plan.base.name)),
         )),
         force,
-        &base.name,
+        &plan.base.name,
         &id,
     ) {
         Ok(d) => d,
         Err(e) => return invalid(e),
     };
-    if shard.is_some()
+    if plan.shard.is_some()
         && let Err(e) = shards::remove_stale(&dir)
     {
         return invalid(e);
@@ -476,48 +498,31 @@ fn sweep_command(
             return ExitCode::from(3);
         }
     };
-    let total = jobs.len();
-    let slice = shard.map_or_else(String::new, |s| format!("shard {s}, {total} of "));
+    let total = plan.jobs.len();
+    let slice = plan
+        .shard
+        .map_or_else(String::new, |s| format!("shard {s}, {total} of "));
     out!(
         "sweep {id}: {slice}{} runs ({} settings × {} seeds) into {}",
-        grid.runs,
-        grid.runs / seeds.len().max(1),
-        seeds.len(),
+        plan.grid.runs,
+        plan.grid.runs / plan.seeds.len().max(1),
+        plan.seeds.len(),
         dir.display()
     );
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let b = indicatif::ProgressBar::new(total as u64);
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} runs ETA {eta}",
-        ) {
-            b.set_style(style);
-        }
-        b
-    });
-    let runs = sweep::run(jobs, &stop, &|done, _| {
-        if let Some(b) = &bar {
-            b.set_position(done as u64);
-        } else {
-            // Into a log: one line per finished run, so that a long sweep shows it is alive.
-            eprintln!("sweep {id}: {done} of {total} runs done");
-        }
-    });
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
+    let SweepPlan {
+        axes,
+        jobs,
+        grid,
+        shard,
+        fingerprint,
+        ..
+    } = plan;
+    let runs = run_sweep_jobs(&id, jobs, &stop);
     // An interrupted sweep still writes the runs it finished, and says so in sweep.md.
     let interrupted = stop.requested();
     let done = runs.len();
-    let note = match (shard, interrupted) {
-        (None, false) => String::new(),
-        (None, true) => format!("; interrupted after {done} of {total} runs"),
-        (Some(s), false) => format!("; shard {s} of a {}-run sweep", grid.runs),
-        (Some(s), true) => format!(
-            "; shard {s} of a {}-run sweep, interrupted after {done} of its {total} runs",
-            grid.runs
-        ),
-    };
-    let md = match sweep::write_outputs(&dir, &runs, &axes, &grid.header(done, &note)) {
+    let note = sweep_note(shard, interrupted, done, total, grid.runs);
+    let md = match crate::sweep::write_outputs(&dir, &runs, &axes, &grid.header(done, &note)) {
         Ok(md) => md,
         Err(e) => {
             eprintln!("error: {}: {e}", dir.display());
@@ -551,6 +556,55 @@ fn sweep_command(
         dir.join("sweep.md").display()
     );
     ExitCode::SUCCESS
+}
+
+/// Run the jobs with a progress bar on a terminal, else a line per finished run.
+fn run_sweep_jobs(
+    id: &str,
+    jobs: Vec<crate::sweep::Job>,
+    stop: &Stop,
+) -> Vec<crate::sweep::SweepRun> {
+    use std::io::IsTerminal;
+    let total = jobs.len();
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new(total as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} runs ETA {eta}",
+        ) {
+            b.set_style(style);
+        }
+        b
+    });
+    let runs = crate::sweep::run(jobs, stop, &|done, _| {
+        if let Some(b) = &bar {
+            b.set_position(done as u64);
+        } else {
+            // Into a log: one line per finished run, so that a long sweep shows it is alive.
+            eprintln!("sweep {id}: {done} of {total} runs done");
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    runs
+}
+
+/// What sweep.md's header adds about a shard or an interruption.
+fn sweep_note(
+    shard: Option<crate::sweep::Shard>,
+    interrupted: bool,
+    done: usize,
+    total: usize,
+    grid_runs: usize,
+) -> String {
+    match (shard, interrupted) {
+        (None, false) => String::new(),
+        (None, true) => format!("; interrupted after {done} of {total} runs"),
+        (Some(s), false) => format!("; shard {s} of a {grid_runs}-run sweep"),
+        (Some(s), true) => format!(
+            "; shard {s} of a {grid_runs}-run sweep, interrupted after {done} of its {total} runs"
+        ),
+    }
 }
 
 fn sweep_merge_command(dirs: &[PathBuf], out: &std::path::Path, force: bool) -> ExitCode {
