@@ -946,6 +946,174 @@ fn cases(opts: &LockstepOpts) -> Result<Vec<Case>> {
     Ok(out)
 }
 
+/// Every repeat of one case on the three loops: inline, timed inline and processes.
+struct CaseRuns {
+    inline_tps: Vec<f64>,
+    timed_tps: Vec<f64>,
+    timed_startup: Vec<f64>,
+    inline_pool: TickPool,
+    inline_digest: String,
+    timed_same: bool,
+    proc_tps: Vec<f64>,
+    proc_startup: Vec<f64>,
+    proc_digests: Vec<String>,
+    proc_headers: Vec<Vec<shoal_protocol::lockstep::TickHeader>>,
+    run_ids: Vec<String>,
+    rescued: u64,
+    communication: Option<Communication>,
+}
+
+/// Run a case `repeats` times, the engines interleaved so that a slow spell of the machine
+/// touches both.
+fn repeat_case(
+    case: &Case,
+    plan: &RunPlan,
+    repeats: usize,
+    tmp: &mut TempRuns,
+    stop: &Stop,
+) -> Result<CaseRuns> {
+    let mut c = CaseRuns {
+        inline_tps: Vec::new(),
+        timed_tps: Vec::new(),
+        timed_startup: Vec::new(),
+        inline_pool: TickPool::new(),
+        inline_digest: String::new(),
+        timed_same: true,
+        proc_tps: Vec::new(),
+        proc_startup: Vec::new(),
+        proc_digests: Vec::new(),
+        proc_headers: Vec::new(),
+        run_ids: Vec::new(),
+        rescued: 0,
+        communication: None,
+    };
+    for _ in 0..repeats {
+        if stop.requested() {
+            return Err(Interrupted.into());
+        }
+        let r = inline_once(plan, tmp, stop)?;
+        c.inline_tps.push(r.ticks_per_s);
+        c.inline_digest = r.digest;
+        let t = inline_timed(plan, tmp, &mut c.inline_pool, stop)?;
+        c.timed_tps.push(t.ticks_per_s);
+        c.timed_startup.push(t.startup_s);
+        c.timed_same &= t.digest == c.inline_digest;
+        c.communication = Some(t.communication);
+        let p = process_once(plan, tmp, stop)
+            .with_context(|| format!("bench lockstep: {}", case.scenario.name))?;
+        c.proc_tps.push(p.ticks_per_s);
+        c.proc_startup.push(p.startup_s);
+        c.proc_digests.push(p.digest.clone());
+        c.rescued += p.rescued;
+        c.run_ids.push(p.run_id.clone());
+        c.proc_headers.push(p.headers);
+    }
+    Ok(c)
+}
+
+/// One engine's figures of a case, for [`LockstepResult`].
+struct EngineRuns<'a> {
+    engine: &'a str,
+    pool: &'a TickPool,
+    runs: &'a [f64],
+    processes: usize,
+    startup: &'a [f64],
+    channel: Option<f64>,
+    digest: String,
+    same: bool,
+    ids: Vec<String>,
+    instrumented: Option<f64>,
+    rescued: Option<u64>,
+}
+
+/// The inline and the process rows of a case.
+fn case_rows(
+    case: &Case,
+    plan: &RunPlan,
+    c: CaseRuns,
+    repeats: usize,
+    cpus: usize,
+) -> Result<[LockstepResult; 2]> {
+    let agents = plan.agents.len();
+    let plant_ns = c.inline_pool.plant_sum / c.inline_pool.n.max(1) as f64;
+    let shared = cpus.min(agents).max(1) as f64;
+    let mut proc_pool = TickPool::new();
+    for h in &c.proc_headers {
+        pool_headers(&mut proc_pool, h, plan.ticks, plant_ns, shared);
+    }
+    let Some(comm) = c.communication else {
+        bail!("bench lockstep: no runs");
+    };
+    let samples = comm.follower_triggers + comm.leader_samples_sent;
+    let inline_median = median(&c.inline_tps);
+    let row = |e: EngineRuns| {
+        let tps = median(e.runs);
+        let latency_mean = e.pool.mean_us(e.pool.latency_sum);
+        let critical = e.pool.mean_us(e.pool.critical_sum);
+        LockstepResult {
+            engine: e.engine.into(),
+            scenario: case.scenario.name.clone(),
+            followers: case.followers,
+            agents,
+            processes: e.processes,
+            ticks: plan.ticks,
+            repeats,
+            ticks_per_s: tps,
+            ticks_per_s_runs: e.runs.to_vec(),
+            ratio_to_inline: tps / inline_median.max(1e-12),
+            latency: Percentiles::from_ns(&e.pool.latency),
+            longest_us: e
+                .pool
+                .longest
+                .iter()
+                .map(|&ns| ns as f64 / 1000.0)
+                .collect(),
+            compute_us_per_tick: e.pool.mean_us(e.pool.compute_sum),
+            plant_us_per_tick: e.pool.mean_us(e.pool.plant_sum),
+            agents_us_per_tick: e.pool.mean_us(e.pool.agents_sum),
+            channel_us_per_tick: e.channel,
+            critical_path_us_per_tick: critical,
+            overhead_us_per_tick: latency_mean - critical,
+            startup_s: median(e.startup),
+            instrumented_ticks_per_s: e.instrumented,
+            trace_digest: e.digest,
+            same_trace: e.same,
+            samples_sent: samples,
+            deliveries: comm.deliveries,
+            run_ids: e.ids,
+            rescued_wakeups: e.rescued,
+            loaded: None,
+        }
+    };
+    let inline_row = row(EngineRuns {
+        engine: "inline",
+        pool: &c.inline_pool,
+        runs: &c.inline_tps,
+        processes: 1,
+        startup: &c.timed_startup,
+        channel: Some(c.inline_pool.mean_us(c.inline_pool.channel_sum)),
+        digest: c.inline_digest.clone(),
+        same: c.timed_same,
+        ids: Vec::new(),
+        instrumented: Some(median(&c.timed_tps)),
+        rescued: None,
+    });
+    let proc_row = row(EngineRuns {
+        engine: "processes",
+        pool: &proc_pool,
+        runs: &c.proc_tps,
+        processes: agents + 3,
+        startup: &c.proc_startup,
+        channel: None,
+        digest: c.proc_digests.first().cloned().unwrap_or_default(),
+        same: c.proc_digests.iter().all(|d| *d == c.inline_digest),
+        ids: c.run_ids,
+        instrumented: None,
+        rescued: Some(c.rescued),
+    });
+    Ok([inline_row, proc_row])
+}
+
 /// Run the bench; stops with [`Interrupted`] once `stop` is set.
 pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepReport> {
     let started = Instant::now();
@@ -961,125 +1129,10 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
     let mut notes = Vec::new();
     for (ci, case) in cases.iter().enumerate() {
         let plan = shoal_orchestrator::plan::build(&case.scenario);
-        let agents = plan.agents.len();
-        let mut inline_tps = Vec::new();
-        let mut timed_tps = Vec::new();
-        let mut timed_startup = Vec::new();
-        let mut proc_tps = Vec::new();
-        let mut proc_startup = Vec::new();
-        let mut run_ids = Vec::new();
-        let mut inline_pool = TickPool::new();
-        let mut proc_headers = Vec::new();
-        let mut inline_digest = String::new();
-        let mut timed_same = true;
-        let mut proc_digests = Vec::new();
-        let mut rescued = 0;
-        let mut comm = None;
-        for _ in 0..repeats {
-            if stop.requested() {
-                return Err(Interrupted.into());
-            }
-            let r = inline_once(&plan, &mut tmp, stop)?;
-            inline_tps.push(r.ticks_per_s);
-            inline_digest = r.digest;
-            let t = inline_timed(&plan, &mut tmp, &mut inline_pool, stop)?;
-            timed_tps.push(t.ticks_per_s);
-            timed_startup.push(t.startup_s);
-            timed_same &= t.digest == inline_digest;
-            comm = Some(t.communication);
-            let p = process_once(&plan, &mut tmp, stop)
-                .with_context(|| format!("bench lockstep: {}", case.scenario.name))?;
-            proc_tps.push(p.ticks_per_s);
-            proc_startup.push(p.startup_s);
-            proc_digests.push(p.digest.clone());
-            rescued += p.rescued;
-            run_ids.push(p.run_id.clone());
-            proc_headers.push(p.headers);
-        }
-        let plant_ns = inline_pool.plant_sum / inline_pool.n.max(1) as f64;
-        let c = cpus.min(agents).max(1) as f64;
-        let mut proc_pool = TickPool::new();
-        for h in &proc_headers {
-            pool_headers(&mut proc_pool, h, plan.ticks, plant_ns, c);
-        }
-        let Some(comm) = comm else {
-            bail!("bench lockstep: no runs");
-        };
-        let samples = comm.follower_triggers + comm.leader_samples_sent;
-        let inline_median = median(&inline_tps);
-        let proc_median = median(&proc_tps);
-        let row = |engine: &str,
-                   pool: &TickPool,
-                   runs: &[f64],
-                   processes: usize,
-                   startup: &[f64],
-                   channel: Option<f64>,
-                   digest: String,
-                   same: bool,
-                   ids: Vec<String>,
-                   instrumented: Option<f64>,
-                   rescued: Option<u64>| {
-            let tps = median(runs);
-            let latency_mean = pool.mean_us(pool.latency_sum);
-            let critical = pool.mean_us(pool.critical_sum);
-            LockstepResult {
-                engine: engine.into(),
-                scenario: case.scenario.name.clone(),
-                followers: case.followers,
-                agents,
-                processes,
-                ticks: plan.ticks,
-                repeats,
-                ticks_per_s: tps,
-                ticks_per_s_runs: runs.to_vec(),
-                ratio_to_inline: tps / inline_median.max(1e-12),
-                latency: Percentiles::from_ns(&pool.latency),
-                longest_us: pool.longest.iter().map(|&ns| ns as f64 / 1000.0).collect(),
-                compute_us_per_tick: pool.mean_us(pool.compute_sum),
-                plant_us_per_tick: pool.mean_us(pool.plant_sum),
-                agents_us_per_tick: pool.mean_us(pool.agents_sum),
-                channel_us_per_tick: channel,
-                critical_path_us_per_tick: critical,
-                overhead_us_per_tick: latency_mean - critical,
-                startup_s: median(startup),
-                instrumented_ticks_per_s: instrumented,
-                trace_digest: digest,
-                same_trace: same,
-                samples_sent: samples,
-                deliveries: comm.deliveries,
-                run_ids: ids,
-                rescued_wakeups: rescued,
-                loaded: None,
-            }
-        };
-        let inline_row = row(
-            "inline",
-            &inline_pool,
-            &inline_tps,
-            1,
-            &timed_startup,
-            Some(inline_pool.mean_us(inline_pool.channel_sum)),
-            inline_digest.clone(),
-            timed_same,
-            Vec::new(),
-            Some(median(&timed_tps)),
-            None,
-        );
-        let proc_same = proc_digests.iter().all(|d| *d == inline_digest);
-        let proc_row = row(
-            "processes",
-            &proc_pool,
-            &proc_tps,
-            agents + 3,
-            &proc_startup,
-            None,
-            proc_digests.first().cloned().unwrap_or_default(),
-            proc_same,
-            run_ids,
-            None,
-            Some(rescued),
-        );
+        let runs = repeat_case(case, &plan, repeats, &mut tmp, stop)?;
+        let [inline_row, proc_row] = case_rows(case, &plan, runs, repeats, cpus)?;
         if opts.progress {
+            let (inline_median, proc_median) = (inline_row.ticks_per_s, proc_row.ticks_per_s);
             eprintln!(
                 "[{}/{}] {:<10} {:>3} followers {:>6} ticks × {repeats}: inline {:>9.0} ticks/s, \
                  processes {:>8.0} ticks/s ({:.3}×), p50 {:.1} µs, overhead {:.1} µs/tick",
@@ -1095,7 +1148,7 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
                 proc_row.overhead_us_per_tick,
             );
         }
-        if !proc_same {
+        if !proc_row.same_trace {
             notes.push(format!(
                 "{}: the process engine's trace differs from the inline engine's",
                 case.scenario.name
@@ -1126,7 +1179,26 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
          process in both engines, sharing the same CPUs"
             .into(),
     );
-    let settings = LockstepSettings {
+    let settings = lockstep_settings(opts, &cases, repeats, load, loaded, started);
+    let mut doc = BenchDoc::new("lockstep", settings, results);
+    doc.checks = checks(&doc.results);
+    if let Some(l) = &doc.settings.loaded {
+        doc.checks.extend(loaded_checks(&doc.results, l));
+    }
+    doc.notes = notes;
+    Ok(doc)
+}
+
+/// The settings block of the JSON document: what ran, and what each figure means.
+fn lockstep_settings(
+    opts: &LockstepOpts,
+    cases: &[Case],
+    repeats: usize,
+    load: Load,
+    loaded: Option<LoadedSettings>,
+    started: Instant,
+) -> LockstepSettings {
+    LockstepSettings {
         quick: opts.quick,
         repeats,
         sizes: cases
@@ -1146,39 +1218,32 @@ pub(crate) fn run_until(opts: &LockstepOpts, stop: &Stop) -> Result<LockstepRepo
         wait_spin_us: lockstep_budget().0,
         wait_yield_us: lockstep_budget().1,
         swarm: "generated: followers on a grid behind the paper's sine leader (10 per row), odd \
-                ids USVs, even ids AUVs, leader reference, dynamic trigger with the formation \
-                hold, sparse base graph (leader to 3 of the first row; each follower to its row \
-                neighbours and the one behind), no faults"
+            ids USVs, even ids AUVs, leader reference, dynamic trigger with the formation \
+            hold, sparse base graph (leader to 3 of the first row; each follower to its row \
+            neighbours and the one behind), no faults"
             .into(),
         ticks_per_s_metric: "ticks / tick-loop wall time, median over the repeats; \
-                             ratio_to_inline = processes / inline medians"
+                         ratio_to_inline = processes / inline medians"
             .into(),
         latency_metric: "p50_us..max_us: per-tick latency pooled over every tick but tick 0 of \
-                         every repeat. processes: difference of the CLOCK_MONOTONIC times at \
-                         which the plant published consecutive records; inline: one iteration \
-                         of the instrumented inline loop"
+                     every repeat. processes: difference of the CLOCK_MONOTONIC times at \
+                     which the plant published consecutive records; inline: one iteration \
+                     of the instrumented inline loop"
             .into(),
         compute_metric: "compute_us_per_tick: mean plant step + sum of agent steps (CPU time \
-                         summed over processes); critical_path_us_per_tick: inline = compute + \
-                         channel (serial); processes = p + (compute − p) / min(CPUs, agents), p = \
-                         the plant step measured inline at the same size"
+                     summed over processes); critical_path_us_per_tick: inline = compute + \
+                     channel (serial); processes = p + (compute − p) / min(CPUs, agents), p = \
+                     the plant step measured inline at the same size"
             .into(),
         overhead_metric: "overhead_us_per_tick = mean latency − mean critical path: handoffs \
-                          (publish, wake, wait, context switches), the channel process, the \
-                          orchestrator and recorder threads' CPU share; inline: the recorder \
-                          handoff and loop bookkeeping"
+                      (publish, wake, wait, context switches), the channel process, the \
+                      orchestrator and recorder threads' CPU share; inline: the recorder \
+                      handoff and loop bookkeeping"
             .into(),
         load,
         loaded,
         elapsed_s: started.elapsed().as_secs_f64(),
-    };
-    let mut doc = BenchDoc::new("lockstep", settings, results);
-    doc.checks = checks(&doc.results);
-    if let Some(l) = &doc.settings.loaded {
-        doc.checks.extend(loaded_checks(&doc.results, l));
     }
-    doc.notes = notes;
-    Ok(doc)
 }
 
 /// The loaded phase of `--load N`: start the busy loops, run every case again (both engines,
