@@ -1232,16 +1232,7 @@ pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
     let prefix = format!("{PREFIX_STEM}{}_", std::process::id());
     let root = format!("{SHM}/{prefix}root/");
     let mut notes = Vec::new();
-    let stale = clean_stale() + remove_prefixed(&prefix);
-    if stale > 0 {
-        notes.push(format!(
-            "removed {stale} stale /dev/shm entries of earlier bench runs"
-        ));
-    }
-    let guard = ShmGuard {
-        prefix: prefix.clone(),
-    };
-    std::fs::create_dir_all(&root).with_context(|| format!("creating {root}"))?;
+    let guard = claim_shm(&prefix, &root, &mut notes)?;
     let cfg = ice_config(&prefix, &root)?;
     let exe = match &opts.peer_exe {
         Some(p) => p.clone(),
@@ -1267,45 +1258,8 @@ pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
     };
     let total = cases.len() + ping_cases.len();
     let mut results = Vec::with_capacity(total);
-    for (i, case) in cases.iter().enumerate() {
-        if stop.requested() {
-            return Err(Interrupted.into());
-        }
-        let m = ctx
-            .run_case(case)
-            .with_context(|| format!("bench comm: {}", case.label()))?;
-        let r = to_result(case, &m);
-        if opts.progress {
-            eprintln!(
-                "[{:>3}/{total}] {:<52} one-hop p50 {:>9.2} µs  rtt p50 {:>9.2} µs  {:>11.0} msg/s",
-                i + 1,
-                case.label(),
-                r.one_hop.p50_us,
-                r.round_trip.p50_us,
-                r.msgs_per_s
-            );
-        }
-        results.push(CommRow::OneHop(r));
-    }
-    for (i, pc) in ping_cases.iter().enumerate() {
-        if stop.requested() {
-            return Err(Interrupted.into());
-        }
-        let m = ctx
-            .run_pingpong(pc)
-            .with_context(|| format!("bench comm: {}", pc.label()))?;
-        let r = to_ping_result(pc, &m);
-        if opts.progress {
-            eprintln!(
-                "[{:>3}/{total}] {:<52} latency {:>9.1} ns  ({} round trips)",
-                cases.len() + i + 1,
-                pc.label(),
-                r.latency_ns,
-                r.iterations
-            );
-        }
-        results.push(CommRow::Pingpong(r));
-    }
+    run_one_hop_cases(&mut ctx, &cases, total, &mut results)?;
+    run_ping_cases(&mut ctx, &ping_cases, cases.len(), total, &mut results)?;
     drop(ctx);
     drop(guard);
     let left = leftover_files(&prefix);
@@ -1369,6 +1323,82 @@ pub(crate) fn run_until(opts: &CommOpts, stop: &Stop) -> Result<BenchReport> {
     doc.checks = checks(&doc.results, clock_read_ns);
     doc.notes = notes;
     Ok(doc)
+}
+
+/// Remove what earlier runs left in /dev/shm and make this run's root there; the guard removes
+/// this run's entries when dropped, whichever way the bench ends.
+fn claim_shm(prefix: &str, root: &str, notes: &mut Vec<String>) -> Result<ShmGuard> {
+    let stale = clean_stale() + remove_prefixed(prefix);
+    if stale > 0 {
+        notes.push(format!(
+            "removed {stale} stale /dev/shm entries of earlier bench runs"
+        ));
+    }
+    let guard = ShmGuard {
+        prefix: prefix.to_string(),
+    };
+    std::fs::create_dir_all(root).with_context(|| format!("creating {root}"))?;
+    Ok(guard)
+}
+
+/// The one-hop cases in order, a progress line after each with `--progress`.
+fn run_one_hop_cases(
+    ctx: &mut Ctx<'_>,
+    cases: &[Case],
+    total: usize,
+    results: &mut Vec<CommRow>,
+) -> Result<()> {
+    for (i, case) in cases.iter().enumerate() {
+        if ctx.stop.requested() {
+            return Err(Interrupted.into());
+        }
+        let m = ctx
+            .run_case(case)
+            .with_context(|| format!("bench comm: {}", case.label()))?;
+        let r = to_result(case, &m);
+        if ctx.opts.progress {
+            eprintln!(
+                "[{:>3}/{total}] {:<52} one-hop p50 {:>9.2} µs  rtt p50 {:>9.2} µs  {:>11.0} msg/s",
+                i + 1,
+                case.label(),
+                r.one_hop.p50_us,
+                r.round_trip.p50_us,
+                r.msgs_per_s
+            );
+        }
+        results.push(CommRow::OneHop(r));
+    }
+    Ok(())
+}
+
+/// The pingpong cases, numbered after the `before` one-hop cases in the progress lines.
+fn run_ping_cases(
+    ctx: &mut Ctx<'_>,
+    ping_cases: &[PingCase],
+    before: usize,
+    total: usize,
+    results: &mut Vec<CommRow>,
+) -> Result<()> {
+    for (i, pc) in ping_cases.iter().enumerate() {
+        if ctx.stop.requested() {
+            return Err(Interrupted.into());
+        }
+        let m = ctx
+            .run_pingpong(pc)
+            .with_context(|| format!("bench comm: {}", pc.label()))?;
+        let r = to_ping_result(pc, &m);
+        if ctx.opts.progress {
+            eprintln!(
+                "[{:>3}/{total}] {:<52} latency {:>9.1} ns  ({} round trips)",
+                before + i + 1,
+                pc.label(),
+                r.latency_ns,
+                r.iterations
+            );
+        }
+        results.push(CommRow::Pingpong(r));
+    }
+    Ok(())
 }
 
 /// ns per CLOCK_MONOTONIC read: the median of 15 batches of 20 000 back-to-back reads.
@@ -1613,6 +1643,29 @@ impl BenchDoc<CommRow, CommSettings> {
     /// The human-readable table (what `shoal bench comm` prints without `--json`).
     pub(crate) fn table(&self) -> String {
         use std::fmt::Write as _;
+        let mut s = self.table_heading();
+        let pings: Vec<&PingpongResult> =
+            self.results.iter().filter_map(CommRow::pingpong).collect();
+        self.one_hop_tables(&mut s, &pings);
+        if !pings.is_empty() {
+            pingpong_table(&mut s, &pings);
+        }
+        if !self.checks.is_empty() {
+            let _ = writeln!(s);
+        }
+        super::write_footer(
+            &mut s,
+            &self.checks,
+            &self.notes,
+            self.settings.elapsed_s,
+            1,
+        );
+        s
+    }
+
+    /// The command, the machine and what each column measures.
+    fn table_heading(&self) -> String {
+        use std::fmt::Write as _;
         let h = &self.hardware;
         let st = &self.settings;
         let mut s = String::new();
@@ -1640,8 +1693,13 @@ impl BenchDoc<CommRow, CommSettings> {
              with both ends on one CPU. hybrid = spin {:.0} µs, yield {:.0} µs, then block.",
             st.throughput_window, st.hybrid_spin_us, st.hybrid_yield_us
         );
-        let pings: Vec<&PingpongResult> =
-            self.results.iter().filter_map(CommRow::pingpong).collect();
+        s
+    }
+
+    /// One table per placement of the one-hop rows, each with the pingpong figure of its
+    /// transport, ends and size where one was measured.
+    fn one_hop_tables(&self, s: &mut String, pings: &[&PingpongResult]) {
+        use std::fmt::Write as _;
         let pingpong_of = |r: &CommResult| {
             pings
                 .iter()
@@ -1716,35 +1774,33 @@ impl BenchDoc<CommRow, CommSettings> {
                 r.same_cpu_fraction * 100.0
             );
         }
-        if !pings.is_empty() {
-            let _ = writeln!(
-                s,
-                "\n== pingpong: iceoryx2's method (busy-wait A→B→A, total / N / 2), untouched"
-            );
-            let _ = writeln!(
-                s,
-                "{:<10} {:<10} {:<11} {:>7} | {:>12} {:>10} {:>9}",
-                "transport", "ends", "placement", "bytes", "latency ns", "N", "total s"
-            );
-            for p in &pings {
-                let _ = writeln!(
-                    s,
-                    "{:<10} {:<10} {:<11} {:>7} | {:>12.1} {:>10} {:>9.3}",
-                    p.transport,
-                    p.ends,
-                    p.placement,
-                    human_bytes(p.payload_bytes),
-                    p.latency_ns,
-                    p.iterations,
-                    p.total_s
-                );
-            }
-        }
-        if !self.checks.is_empty() {
-            let _ = writeln!(s);
-        }
-        super::write_footer(&mut s, &self.checks, &self.notes, st.elapsed_s, 1);
-        s
+    }
+}
+
+/// iceoryx2's own pingpong method, one row per case.
+fn pingpong_table(s: &mut String, pings: &[&PingpongResult]) {
+    use std::fmt::Write as _;
+    let _ = writeln!(
+        s,
+        "\n== pingpong: iceoryx2's method (busy-wait A→B→A, total / N / 2), untouched"
+    );
+    let _ = writeln!(
+        s,
+        "{:<10} {:<10} {:<11} {:>7} | {:>12} {:>10} {:>9}",
+        "transport", "ends", "placement", "bytes", "latency ns", "N", "total s"
+    );
+    for p in pings {
+        let _ = writeln!(
+            s,
+            "{:<10} {:<10} {:<11} {:>7} | {:>12.1} {:>10} {:>9.3}",
+            p.transport,
+            p.ends,
+            p.placement,
+            human_bytes(p.payload_bytes),
+            p.latency_ns,
+            p.iterations,
+            p.total_s
+        );
     }
 }
 
