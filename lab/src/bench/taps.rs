@@ -330,20 +330,9 @@ fn python_ready() -> std::result::Result<(), String> {
     }
 }
 
-pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
-    let started = Instant::now();
-    let repeats = opts
-        .repeats
-        .unwrap_or(if opts.quick { 1 } else { 3 })
-        .max(1);
-    let mut sc = Scenario::paper().map_err(|e| anyhow!("{e}"))?;
-    if opts.quick {
-        sc.clip_duration(100.0).map_err(|e| anyhow!("{e}"))?;
-    }
-    let plan = shoal_orchestrator::plan::build(&sc);
-    let mut tmp = TempRuns::new("taps")?;
-    let mut notes = Vec::new();
-    let python = match &opts.python_agent {
+/// The Python agent's script when its row can run; why not in `notes` otherwise.
+fn python_agent(opts: &TapsOpts, notes: &mut Vec<String>) -> Option<PathBuf> {
+    match &opts.python_agent {
         None => None,
         Some(script) if !script.is_file() => {
             notes.push(format!(
@@ -359,46 +348,40 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
                 None
             }
         },
-    };
-    let mut rows = vec![Row::None, Row::Taps, Row::Joined];
-    if python.is_some() {
-        rows.push(Row::Python);
     }
-    #[cfg(feature = "zenoh")]
-    let veth = {
-        rows.push(Row::ZenohLoopback);
-        match shoal_processes::remote::netns::VethNamespace::create("bench") {
-            Ok(ns) => {
-                rows.push(Row::ZenohVeth);
-                Some(ns)
-            }
-            Err(e) => {
-                notes.push(format!("no `USV 2 zenoh veth` row: {e}"));
-                None
-            }
+}
+
+/// Add the zenoh rows this build and machine can run; the veth row's network namespace lives
+/// as long as the returned value.
+#[cfg(feature = "zenoh")]
+fn zenoh_rows(rows: &mut Vec<Row>, notes: &mut Vec<String>) -> Option<Veth> {
+    rows.push(Row::ZenohLoopback);
+    match shoal_processes::remote::netns::VethNamespace::create("bench") {
+        Ok(ns) => {
+            rows.push(Row::ZenohVeth);
+            Some(ns)
         }
-    };
-    #[cfg(not(feature = "zenoh"))]
-    let veth: Option<Veth> = {
-        notes.push("no zenoh rows: this shoal was built without the zenoh feature".into());
-        None
-    };
-    let mut runs: Vec<Vec<Once>> = rows.iter().map(|_| Vec::new()).collect();
-    for r in 0..repeats {
-        for (i, &row) in rows.iter().enumerate() {
-            stop.check()?;
-            let once = run_once(&plan, row, python.as_deref(), veth.as_ref(), &mut tmp, stop)?;
-            if opts.progress {
-                eprintln!(
-                    "[{}/{repeats}] {:<16} {:>9.0} ticks/s",
-                    r + 1,
-                    row.label(),
-                    once.ticks_per_s
-                );
-            }
-            runs[i].push(once);
+        Err(e) => {
+            notes.push(format!("no `USV 2 zenoh veth` row: {e}"));
+            None
         }
     }
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn zenoh_rows(_rows: &mut Vec<Row>, notes: &mut Vec<String>) -> Option<Veth> {
+    notes.push("no zenoh rows: this shoal was built without the zenoh feature".into());
+    None
+}
+
+/// One result per row from its repeats: the median speed, the taps' counts and whether every
+/// run's trace is the untapped one.
+fn summarise(
+    rows: &[Row],
+    runs: &[Vec<Once>],
+    plan: &shoal_engine::RunPlan,
+    repeats: usize,
+) -> Result<Vec<TapsResult>> {
     let reference = runs[0]
         .first()
         .map(|o| o.digest.clone())
@@ -445,6 +428,45 @@ pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
             run_ids,
         });
     }
+    Ok(results)
+}
+
+pub(crate) fn run_until(opts: &TapsOpts, stop: &Stop) -> Result<TapsReport> {
+    let started = Instant::now();
+    let repeats = opts
+        .repeats
+        .unwrap_or(if opts.quick { 1 } else { 3 })
+        .max(1);
+    let mut sc = Scenario::paper().map_err(|e| anyhow!("{e}"))?;
+    if opts.quick {
+        sc.clip_duration(100.0).map_err(|e| anyhow!("{e}"))?;
+    }
+    let plan = shoal_orchestrator::plan::build(&sc);
+    let mut tmp = TempRuns::new("taps")?;
+    let mut notes = Vec::new();
+    let python = python_agent(opts, &mut notes);
+    let mut rows = vec![Row::None, Row::Taps, Row::Joined];
+    if python.is_some() {
+        rows.push(Row::Python);
+    }
+    let veth = zenoh_rows(&mut rows, &mut notes);
+    let mut runs: Vec<Vec<Once>> = rows.iter().map(|_| Vec::new()).collect();
+    for r in 0..repeats {
+        for (i, &row) in rows.iter().enumerate() {
+            stop.check()?;
+            let once = run_once(&plan, row, python.as_deref(), veth.as_ref(), &mut tmp, stop)?;
+            if opts.progress {
+                eprintln!(
+                    "[{}/{repeats}] {:<16} {:>9.0} ticks/s",
+                    r + 1,
+                    row.label(),
+                    once.ticks_per_s
+                );
+            }
+            runs[i].push(once);
+        }
+    }
+    let results = summarise(&rows, &runs, &plan, repeats)?;
     let checks = checks(&results);
     let settings = TapsSettings {
         quick: opts.quick,
