@@ -471,6 +471,122 @@ fn si(v: f64) -> String {
     format!("{s}{unit}")
 }
 
+/// The figure's title and subtitle in a band at the top of `root`; the area below it.
+fn titled<DB>(
+    root: &DrawingArea<DB, Shift>,
+    heading: &str,
+    subtitle: &str,
+) -> std::result::Result<DrawingArea<DB, Shift>, Box<dyn std::error::Error + Send + Sync>>
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let (title, body) = root.split_vertically(70);
+    title.draw(&Text::new(heading, (20, 8), font(28)))?;
+    title.draw(&Text::new(
+        subtitle.to_string(),
+        (20, 42),
+        font(18).color(&GREY_),
+    ))?;
+    Ok(body)
+}
+
+/// Every run of both engines as dots, their medians as lines, and the process engine's ratio
+/// to the inline engine beside each of its points.
+fn draw_engines<'c, DB, X, Y>(
+    chart: &mut ChartContext<'c, DB, Cartesian2d<X, Y>>,
+    ls: &Lockstep,
+) -> DrawResult
+where
+    DB: DrawingBackend + 'c,
+    DB::ErrorType: 'static,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let inline_st = Style {
+        color: BLUE_,
+        dash: Dash::Solid,
+        marker: Marker::Circle,
+        width: 3,
+    };
+    let proc_st = Style {
+        color: ORANGE_,
+        dash: Dash::Solid,
+        marker: Marker::Square,
+        width: 3,
+    };
+    for (pts, st, label) in [
+        (
+            &ls.inline,
+            inline_st,
+            "inline engine (one thread + recorder thread)",
+        ),
+        (
+            &ls.processes,
+            proc_st,
+            "process engine (one process per vehicle, iceoryx2)",
+        ),
+    ] {
+        let runs: Vec<(f64, f64)> = pts
+            .iter()
+            .flat_map(|p| p.runs.iter().map(move |&r| (p.followers, r)))
+            .collect();
+        chart.draw_series(
+            runs.iter()
+                .map(|&p| Circle::new(p, 3, st.color.mix(0.45).filled())),
+        )?;
+        let med: Vec<(f64, f64)> = pts.iter().map(|p| (p.followers, p.ticks_per_s)).collect();
+        line(chart, &med, st, Some(label))?;
+    }
+    for p in &ls.processes {
+        chart.draw_series(std::iter::once(Text::new(
+            format!("×{:.2}", p.ratio),
+            (p.followers * 1.06, p.ticks_per_s / 1.55),
+            font(17).color(&ORANGE_.mix(0.95)),
+        )))?;
+    }
+    Ok(())
+}
+
+/// The paper scenario's two speeds, beside the generated swarm of its size, with their legend.
+fn draw_paper<'c, DB, X, Y>(
+    chart: &mut ChartContext<'c, DB, Cartesian2d<X, Y>>,
+    ls: &Lockstep,
+) -> DrawResult
+where
+    DB: DrawingBackend + 'c,
+    DB::ErrorType: 'static,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    if let Some((i, p)) = &ls.paper {
+        for (pt, color) in [(i, BLUE_), (p, ORANGE_)] {
+            let st = Style {
+                color,
+                dash: Dash::Solid,
+                marker: Marker::Triangle,
+                width: 2,
+            };
+            // Beside the generated swarm of the same size.
+            draw_markers(chart, &[(pt.followers * 1.1, pt.ticks_per_s)], st, 8)?;
+        }
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
+            .label(format!(
+                "paper scenario ({} followers, {} ticks): inline {} / processes {} ticks/s",
+                i.followers,
+                i.ticks,
+                si(i.ticks_per_s),
+                si(p.ticks_per_s)
+            ))
+            .legend(|(x, y)| {
+                EmptyElement::at((x, y))
+                    + Polygon::new(marker_pts(Marker::Triangle, 18, 0, 8), BLACK.filled())
+            });
+    }
+    Ok(())
+}
+
 // ---------------------------------------------------------------------------------------------
 // bench-lockstep-ticks
 
@@ -479,17 +595,11 @@ where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
 {
-    let (title, body) = root.split_vertically(70);
-    title.draw(&Text::new(
+    let body = titled(
+        root,
         "Lockstep speed against swarm size: process engine vs inline engine",
-        (20, 8),
-        font(28),
-    ))?;
-    title.draw(&Text::new(
-        ls.subtitle.clone(),
-        (20, 42),
-        font(18).color(&GREY_),
-    ))?;
+        &ls.subtitle,
+    )?;
     let all = ls
         .inline
         .iter()
@@ -529,73 +639,8 @@ where
         ))?
         .label("real time (100 ticks/s at dt = 0.01 s)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 36, y)], GREY_.stroke_width(2)));
-    let inline_st = Style {
-        color: BLUE_,
-        dash: Dash::Solid,
-        marker: Marker::Circle,
-        width: 3,
-    };
-    let proc_st = Style {
-        color: ORANGE_,
-        dash: Dash::Solid,
-        marker: Marker::Square,
-        width: 3,
-    };
-    for (pts, st, label) in [
-        (
-            &ls.inline,
-            inline_st,
-            "inline engine (one thread + recorder thread)",
-        ),
-        (
-            &ls.processes,
-            proc_st,
-            "process engine (one process per vehicle, iceoryx2)",
-        ),
-    ] {
-        let runs: Vec<(f64, f64)> = pts
-            .iter()
-            .flat_map(|p| p.runs.iter().map(move |&r| (p.followers, r)))
-            .collect();
-        chart.draw_series(
-            runs.iter()
-                .map(|&p| Circle::new(p, 3, st.color.mix(0.45).filled())),
-        )?;
-        let med: Vec<(f64, f64)> = pts.iter().map(|p| (p.followers, p.ticks_per_s)).collect();
-        line(&mut chart, &med, st, Some(label))?;
-    }
-    for p in &ls.processes {
-        chart.draw_series(std::iter::once(Text::new(
-            format!("×{:.2}", p.ratio),
-            (p.followers * 1.06, p.ticks_per_s / 1.55),
-            font(17).color(&ORANGE_.mix(0.95)),
-        )))?;
-    }
-    if let Some((i, p)) = &ls.paper {
-        for (pt, color) in [(i, BLUE_), (p, ORANGE_)] {
-            let st = Style {
-                color,
-                dash: Dash::Solid,
-                marker: Marker::Triangle,
-                width: 2,
-            };
-            // Beside the generated swarm of the same size.
-            draw_markers(&mut chart, &[(pt.followers * 1.1, pt.ticks_per_s)], st, 8)?;
-        }
-        chart
-            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
-            .label(format!(
-                "paper scenario ({} followers, {} ticks): inline {} / processes {} ticks/s",
-                i.followers,
-                i.ticks,
-                si(i.ticks_per_s),
-                si(p.ticks_per_s)
-            ))
-            .legend(|(x, y)| {
-                EmptyElement::at((x, y))
-                    + Polygon::new(marker_pts(Marker::Triangle, 18, 0, 8), BLACK.filled())
-            });
-    }
+    draw_engines(&mut chart, ls)?;
+    draw_paper(&mut chart, ls)?;
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperRight)
@@ -619,22 +664,25 @@ where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
 {
-    let (title, body) = root.split_vertically(70);
-    title.draw(&Text::new(
+    let body = titled(
+        root,
         "Where a tick goes, and how its latency spreads",
-        (20, 8),
-        font(28),
-    ))?;
-    title.draw(&Text::new(
-        ls.subtitle.clone(),
-        (20, 42),
-        font(18).color(&GREY_),
-    ))?;
+        &ls.subtitle,
+    )?;
     let (left, right) = body.split_horizontally(900);
     let xmax = ls.processes.iter().map(|p| p.followers).fold(1.0, f64::max) * 1.35;
 
-    // Left: mean µs per tick.
-    let series: [Series; 5] = [
+    let series = breakdown_series(ls);
+    log_panel(&left, "mean per tick", "µs per tick", ls, xmax, &series)?;
+
+    let pct = percentile_series(ls);
+    log_panel(&right, "per-tick latency percentiles", "µs", ls, xmax, &pct)
+}
+
+/// The left panel of the breakdown: the mean tick latency of both engines and, for the process
+/// engine, what it is made of.
+fn breakdown_series(ls: &Lockstep) -> Vec<Series> {
+    vec![
         (
             "process engine: mean tick latency".to_string(),
             ls.processes.iter().map(|p| (p.followers, p.mean)).collect(),
@@ -694,11 +742,12 @@ where
                 width: 3,
             },
         ),
-    ];
-    log_panel(&left, "mean per tick", "µs per tick", ls, xmax, &series)?;
+    ]
+}
 
-    // Right: latency percentiles.
-    let pct: Vec<Series> = [
+/// The right panel of the breakdown: p50, p99 and p99.9 of both engines.
+fn percentile_series(ls: &Lockstep) -> Vec<Series> {
+    [
         ("p50", RGBColor(60, 60, 60), Marker::Circle),
         ("p99", ORANGE_, Marker::Square),
         ("p99.9", RED_, Marker::Triangle),
@@ -733,8 +782,7 @@ where
             ),
         ]
     })
-    .collect();
-    log_panel(&right, "per-tick latency percentiles", "µs", ls, xmax, &pct)
+    .collect()
 }
 
 /// A log–log panel of `series` against the number of followers, legend upper left.
