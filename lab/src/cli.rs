@@ -187,8 +187,6 @@ pub enum BenchWhat {
     },
 }
 
-/// One-line error, exit 2: bad input, nothing started.
-
 /// Run one lab subcommand to its exit status.
 pub fn run(command: LabCommand) -> ExitCode {
     match command {
