@@ -14,8 +14,8 @@ use iceoryx2::prelude::{Node, PortFactory};
 use shoal_agents::AgentSpec;
 use shoal_engine::RunPlan;
 use shoal_engine::phases::alive_until;
-use shoal_transport::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
 use shoal_protocol::{PROTOCOL_VERSION, VehicleState};
+use shoal_transport::join::{JOIN_ACCEPTED, JoinReply, JoinRequest};
 use shoal_transport::names;
 
 use shoal_transport::ipc::{IpcError, Svc, service_name};

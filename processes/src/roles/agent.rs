@@ -11,8 +11,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::Node;
 use shoal_agents::{AgentError, AgentOutput, AgentSpec};
 use shoal_engine::phases::AgentPhase;
-use shoal_transport::lockstep::SampleMsg;
 use shoal_protocol::{Command, Delivery, LeaderEstimate, StateSample, VehicleState};
+use shoal_transport::lockstep::SampleMsg;
 use shoal_transport::names;
 
 use shoal_transport::ipc::{self, IpcError, Parker, PubSub, Svc, WaitError, Waker};

@@ -8,8 +8,8 @@ use std::time::Duration;
 use iceoryx2::prelude::Node;
 use shoal_channel::{ChannelConfig, ChannelError};
 use shoal_engine::phases::{Admission, ChannelPhase};
-use shoal_transport::lockstep::{Grant, SampleMsg};
 use shoal_protocol::{Delivery, Event};
+use shoal_transport::lockstep::{Grant, SampleMsg};
 use shoal_transport::names;
 
 use shoal_transport::ipc::{self, IpcError, Parker, RunLayout, Svc, WaitError, Waker};

@@ -10,11 +10,13 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::Node;
 use shoal_engine::phases::{Admission, Phase, PlantPhase, Probe};
 use shoal_plant::{PlantConfig, PlantError};
-use shoal_transport::lockstep::{Grant, TickHeader};
 use shoal_protocol::{Command, VehicleRecord, VehicleState};
+use shoal_transport::lockstep::{Grant, TickHeader};
 use shoal_transport::names;
 
-use shoal_transport::ipc::{self, Announcement, IpcError, LiveFaultInbox, Parker, PubSub, RunLayout, Svc};
+use shoal_transport::ipc::{
+    self, Announcement, IpcError, LiveFaultInbox, Parker, PubSub, RunLayout, Svc,
+};
 use shoal_transport::ipc::{WaitError, Waker};
 use shoal_transport::wait::WaitStrategy;
 

@@ -11,18 +11,18 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::Node;
 use shoal_engine::{Interrupted, LoopOutcome, RunPlan, Stop, TickSink};
+use shoal_protocol::{Event, ScheduledFault, VehicleRecord, VehicleState};
 use shoal_transport::lockstep::{
     Grant, InjectReply, InjectRequest, LiveFaultMsg, PHASE_DONE, PHASE_READY, READY_AGENT,
     READY_CHANNEL, READY_PLANT, Ready, TickHeader,
 };
-use shoal_protocol::{Event, ScheduledFault, VehicleRecord, VehicleState};
 use shoal_transport::names;
 
 use crate::children::{BridgeProc, ChildProc, shut_down};
 use crate::control::{ChildInit, ChildRole};
-use shoal_transport::ipc::{self, IpcError, ParkWatch, RunLayout, RunServices, Svc, Waker};
 use crate::join::{Holder, JoinDesk, Verdict as JoinVerdict};
 use crate::registry::{self, RunEntry};
+use shoal_transport::ipc::{self, IpcError, ParkWatch, RunLayout, RunServices, Svc, Waker};
 use shoal_transport::wait::WaitStrategy;
 pub use units::Pace;
 use units::{
