@@ -187,6 +187,24 @@ pub type EventService = EventFactory<Svc>;
 /// Live faults a run accepts.
 pub const MAX_LIVE_FAULTS: usize = 64;
 
+/// The `inject` request-response service.
+pub type InjectService = iceoryx2::service::port_factory::request_response::PortFactory<
+    Svc,
+    InjectRequest,
+    (),
+    InjectReply,
+    (),
+>;
+
+/// The `join` request-response service.
+pub type JoinService = iceoryx2::service::port_factory::request_response::PortFactory<
+    Svc,
+    JoinRequest,
+    (),
+    JoinReply,
+    (),
+>;
+
 /// Every service of a run, created by the orchestrator before it starts the children (the
 /// creator fixes the limits). Dropping it releases them. The orchestrator opens ports on the
 /// public fields; the `_` fields only keep the children's services alive for the run.
@@ -206,21 +224,9 @@ pub struct RunServices {
     /// `live-faults`: injected faults, to the plant and the channel.
     pub live_faults: PubSub<LiveFaultMsg>,
     /// `inject`: `shoal inject`'s requests and the orchestrator's replies.
-    pub inject: iceoryx2::service::port_factory::request_response::PortFactory<
-        Svc,
-        InjectRequest,
-        (),
-        InjectReply,
-        (),
-    >,
+    pub inject: InjectService,
     /// `join`: every vehicle agent's join request and the orchestrator's reply.
-    pub join: iceoryx2::service::port_factory::request_response::PortFactory<
-        Svc,
-        JoinRequest,
-        (),
-        JoinReply,
-        (),
-    >,
+    pub join: JoinService,
     /// `wake/<who>` of the plant, the channel and every agent.
     _events: Vec<EventService>,
     /// `park/<who>`, in the order of `_events`.
@@ -263,11 +269,47 @@ impl RunServices {
     /// Create every service of `layout`'s run on the orchestrator's `node`, with room for `taps`
     /// outside readers.
     pub fn create(node: &Node<Svc>, layout: &RunLayout, taps: usize) -> Result<Self, IpcError> {
+        let (clock, states, commands, samples) = Self::lockstep_streams(node, layout, taps)?;
+        let deliveries = Self::delivery_streams(node, layout, taps)?;
+        let (records, channel_events, ready) = Self::recorder_streams(node, layout, taps)?;
+        let (live_faults, inject, join) = Self::control_services(node, layout, taps)?;
+        let (events, blackboards) = Self::wake_services(node, layout, taps)?;
+        Ok(Self {
+            clock,
+            _states: states,
+            _commands: commands,
+            _samples: samples,
+            _deliveries: deliveries,
+            records,
+            channel_events,
+            ready,
+            live_faults,
+            inject,
+            join,
+            _events: events,
+            _blackboards: blackboards,
+        })
+    }
+
+    /// The tick's own streams: grants, states, commands and samples.
+    #[allow(clippy::type_complexity)]
+    fn lockstep_streams(
+        node: &Node<Svc>,
+        layout: &RunLayout,
+        taps: usize,
+    ) -> Result<
+        (
+            PubSub<Grant>,
+            PubSub<[VehicleState], TickHeader>,
+            PubSub<Command>,
+            PubSub<SampleMsg>,
+        ),
+        IpcError,
+    > {
         let nodes = layout.nodes(taps);
         let n_agents = layout.agents.len();
         let stream = layout.stream_buffer();
         let ps = |name: &str| service_name(name).map(|n| node.service_builder(&n));
-
         let clock = ps(names::CLOCK)?
             .publish_subscribe::<Grant>()
             .max_publishers(1)
@@ -316,6 +358,17 @@ impl RunServices {
             .enable_safe_overflow(false)
             .create()
             .map_err(err(names::SAMPLES))?;
+        Ok((clock, states, commands, samples))
+    }
+
+    /// One `deliveries/<id>` stream per receiver.
+    fn delivery_streams(
+        node: &Node<Svc>,
+        layout: &RunLayout,
+        taps: usize,
+    ) -> Result<Vec<PubSub<[Delivery], TickHeader>>, IpcError> {
+        let nodes = layout.nodes(taps);
+        let ps = |name: &str| service_name(name).map(|n| node.service_builder(&n));
         let mut deliveries = Vec::with_capacity(layout.receivers.len());
         for &id in &layout.receivers {
             let name = names::deliveries(id);
@@ -332,6 +385,27 @@ impl RunServices {
                     .map_err(err(&name))?,
             );
         }
+        Ok(deliveries)
+    }
+
+    /// The streams the recorder reads (and taps may too), and the children's announcements.
+    #[allow(clippy::type_complexity)]
+    fn recorder_streams(
+        node: &Node<Svc>,
+        layout: &RunLayout,
+        taps: usize,
+    ) -> Result<
+        (
+            PubSub<[VehicleRecord], TickHeader>,
+            PubSub<[Event], TickHeader>,
+            PubSub<Ready>,
+        ),
+        IpcError,
+    > {
+        let nodes = layout.nodes(taps);
+        let n_agents = layout.agents.len();
+        let stream = layout.stream_buffer();
+        let ps = |name: &str| service_name(name).map(|n| node.service_builder(&n));
         // A tap on the recorder streams (a full buffer drops the new sample, for that reader
         // only: the publishers' backpressure is DiscardData) never holds the plant or the channel
         // back either; it sees from the ticks in the headers which ones it missed.
@@ -365,6 +439,19 @@ impl RunServices {
             .create()
             .map_err(err(names::READY))?;
 
+        Ok((records, channel_events, ready))
+    }
+
+    /// Live faults, `shoal inject`'s requests and the join.
+    #[allow(clippy::type_complexity)]
+    fn control_services(
+        node: &Node<Svc>,
+        layout: &RunLayout,
+        taps: usize,
+    ) -> Result<(PubSub<LiveFaultMsg>, InjectService, JoinService), IpcError> {
+        let nodes = layout.nodes(taps);
+        let n_agents = layout.agents.len();
+        let ps = |name: &str| service_name(name).map(|n| node.service_builder(&n));
         // Live faults are few: every one stays in the history so a process can read them all.
         let live_faults = ps(names::LIVE_FAULTS)?
             .publish_subscribe::<LiveFaultMsg>()
@@ -398,6 +485,17 @@ impl RunServices {
             .create()
             .map_err(err(names::JOIN))?;
 
+        Ok((live_faults, inject, join))
+    }
+
+    /// Every process's wake-up event and park word.
+    fn wake_services(
+        node: &Node<Svc>,
+        layout: &RunLayout,
+        taps: usize,
+    ) -> Result<(Vec<EventService>, Vec<Blackboard>), IpcError> {
+        let nodes = layout.nodes(taps);
+        let n_agents = layout.agents.len();
         let mut events = Vec::new();
         let mut blackboards = Vec::new();
         let graph = layout.graph.len();
@@ -434,21 +532,7 @@ impl RunServices {
             events.push(create_event(node, &names::wake(&who), 2, nodes)?);
             blackboards.push(create_blackboard(node, &names::park(&who), 3, nodes)?);
         }
-        Ok(Self {
-            clock,
-            _states: states,
-            _commands: commands,
-            _samples: samples,
-            _deliveries: deliveries,
-            records,
-            channel_events,
-            ready,
-            live_faults,
-            inject,
-            join,
-            _events: events,
-            _blackboards: blackboards,
-        })
+        Ok((events, blackboards))
     }
 }
 

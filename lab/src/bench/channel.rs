@@ -281,19 +281,16 @@ fn graph_name(g: Graph) -> &'static str {
 }
 
 /// Run the bench; stops with [`Interrupted`] once `stop` is set.
-pub(crate) fn run_until(opts: &ChannelOpts, stop: &Stop) -> Result<ChannelReport> {
-    let started = Instant::now();
-    let meter = LoadMeter::start();
-    let repeats = opts
-        .repeats
-        .unwrap_or(if opts.quick { 1 } else { 3 })
-        .max(1);
-    let warmup = 200u64;
-    let core_ticks = if opts.quick { 2_000 } else { 20_000 };
-    let engine_ticks = if opts.quick { 300 } else { 2_000 };
+/// The core rows: the channel core in this process, idle and under each sending pattern, on
+/// both graphs.
+fn core_rows(
+    opts: &ChannelOpts,
+    stop: &Stop,
+    repeats: usize,
+    warmup: u64,
+    core_ticks: u64,
+) -> Result<Vec<ChannelResult>> {
     let mut results = Vec::new();
-    let mut notes = Vec::new();
-
     for graph in [Graph::Full, Graph::Sparse] {
         // The core rows need no trigger (the samples are made here); the plan gives the graph.
         let plan = swarm_plan(graph, Trigger::Periodic10Hz, 100)?;
@@ -396,75 +393,104 @@ pub(crate) fn run_until(opts: &ChannelOpts, stop: &Stop) -> Result<ChannelReport
         }
     }
 
+    Ok(results)
+}
+
+/// The process and inline rows: real runs of the swarm in both engines, on both graphs; a
+/// note names anything they left in /dev/shm.
+fn engine_rows(
+    opts: &ChannelOpts,
+    stop: &Stop,
+    repeats: usize,
+    engine_ticks: u64,
+    results: &mut Vec<ChannelResult>,
+    notes: &mut Vec<String>,
+) -> Result<()> {
+    let mut tmp = TempRuns::new("channel")?;
+    for graph in [Graph::Full, Graph::Sparse] {
+        let plan = swarm_plan(graph, Trigger::Periodic10Hz, engine_ticks)?;
+        let core = ChannelCore::new(plan.channel.clone()).context("channel core")?;
+        let links = core.links().count();
+        let mut out_degree = std::collections::BTreeMap::new();
+        for (from, _, _) in core.links() {
+            *out_degree.entry(from).or_insert(0u64) += 1;
+        }
+        let mut proc_runs = Vec::new();
+        let mut inline_runs = Vec::new();
+        let mut proc_hist = ns_histogram();
+        let mut run_ids = Vec::new();
+        for _ in 0..repeats {
+            if stop.requested() {
+                return Err(Interrupted.into());
+            }
+            let i = inline_once(&plan, &mut tmp, stop)?;
+            inline_runs.push(EngineRun {
+                wall_s: i.wall_s,
+                samples: i.communication.follower_triggers + i.communication.leader_samples_sent,
+                deliveries: i.communication.deliveries,
+                copies: copies_made(&i.sent_by, &out_degree),
+            });
+            let p = process_once(&plan, &mut tmp, stop)
+                .with_context(|| format!("bench channel: process engine, {}", graph_name(graph)))?;
+            let mut prev = None;
+            for h in p.headers.iter().filter(|h| h.tick < plan.ticks) {
+                if let Some(t) = prev {
+                    proc_hist.saturating_record(h.t_ns.saturating_sub(t).max(1));
+                }
+                prev = Some(h.t_ns);
+            }
+            let c = &p.communication;
+            proc_runs.push(EngineRun {
+                wall_s: p.wall_s,
+                samples: c.follower_triggers + c.leader_samples_sent,
+                deliveries: c.deliveries,
+                copies: copies_made(&p.sent_by, &out_degree),
+            });
+            run_ids.push(p.run_id);
+        }
+        for (mode, runs, hist, ids) in [
+            ("inline", &inline_runs, None, Vec::new()),
+            ("process", &proc_runs, Some(&proc_hist), run_ids),
+        ] {
+            let row = engine_row(mode, graph, &plan, links, repeats, runs, hist, ids);
+            if opts.progress {
+                eprintln!(
+                    "{mode:<7} {:<6} {:<9}: {:>10.0} samples/s {:>12.0} copies/s, {:>8.0} \
+                     ticks/s",
+                    row.graph, row.phase, row.samples_per_s, row.copies_per_s, row.ticks_per_s
+                );
+            }
+            results.push(row);
+        }
+    }
+    drop(tmp);
+    let left = leftover_shm(
+        results
+            .iter()
+            .flat_map(|r| r.run_ids.iter().map(String::as_str)),
+    );
+    if !left.is_empty() {
+        notes.push(format!("left in /dev/shm: {}", left.join(", ")));
+    }
+    Ok(())
+}
+
+pub(crate) fn run_until(opts: &ChannelOpts, stop: &Stop) -> Result<ChannelReport> {
+    let started = Instant::now();
+    let meter = LoadMeter::start();
+    let repeats = opts
+        .repeats
+        .unwrap_or(if opts.quick { 1 } else { 3 })
+        .max(1);
+    let warmup = 200u64;
+    let core_ticks = if opts.quick { 2_000 } else { 20_000 };
+    let engine_ticks = if opts.quick { 300 } else { 2_000 };
+    let mut results = Vec::new();
+    let mut notes = Vec::new();
+
+    results.extend(core_rows(opts, stop, repeats, warmup, core_ticks)?);
     if opts.engines {
-        let mut tmp = TempRuns::new("channel")?;
-        for graph in [Graph::Full, Graph::Sparse] {
-            let plan = swarm_plan(graph, Trigger::Periodic10Hz, engine_ticks)?;
-            let core = ChannelCore::new(plan.channel.clone()).context("channel core")?;
-            let links = core.links().count();
-            let mut out_degree = std::collections::BTreeMap::new();
-            for (from, _, _) in core.links() {
-                *out_degree.entry(from).or_insert(0u64) += 1;
-            }
-            let mut proc_runs = Vec::new();
-            let mut inline_runs = Vec::new();
-            let mut proc_hist = ns_histogram();
-            let mut run_ids = Vec::new();
-            for _ in 0..repeats {
-                if stop.requested() {
-                    return Err(Interrupted.into());
-                }
-                let i = inline_once(&plan, &mut tmp, stop)?;
-                inline_runs.push(EngineRun {
-                    wall_s: i.wall_s,
-                    samples: i.communication.follower_triggers
-                        + i.communication.leader_samples_sent,
-                    deliveries: i.communication.deliveries,
-                    copies: copies_made(&i.sent_by, &out_degree),
-                });
-                let p = process_once(&plan, &mut tmp, stop).with_context(|| {
-                    format!("bench channel: process engine, {}", graph_name(graph))
-                })?;
-                let mut prev = None;
-                for h in p.headers.iter().filter(|h| h.tick < plan.ticks) {
-                    if let Some(t) = prev {
-                        proc_hist.saturating_record(h.t_ns.saturating_sub(t).max(1));
-                    }
-                    prev = Some(h.t_ns);
-                }
-                let c = &p.communication;
-                proc_runs.push(EngineRun {
-                    wall_s: p.wall_s,
-                    samples: c.follower_triggers + c.leader_samples_sent,
-                    deliveries: c.deliveries,
-                    copies: copies_made(&p.sent_by, &out_degree),
-                });
-                run_ids.push(p.run_id);
-            }
-            for (mode, runs, hist, ids) in [
-                ("inline", &inline_runs, None, Vec::new()),
-                ("process", &proc_runs, Some(&proc_hist), run_ids),
-            ] {
-                let row = engine_row(mode, graph, &plan, links, repeats, runs, hist, ids);
-                if opts.progress {
-                    eprintln!(
-                        "{mode:<7} {:<6} {:<9}: {:>10.0} samples/s {:>12.0} copies/s, {:>8.0} \
-                         ticks/s",
-                        row.graph, row.phase, row.samples_per_s, row.copies_per_s, row.ticks_per_s
-                    );
-                }
-                results.push(row);
-            }
-        }
-        drop(tmp);
-        let left = leftover_shm(
-            results
-                .iter()
-                .flat_map(|r| r.run_ids.iter().map(String::as_str)),
-        );
-        if !left.is_empty() {
-            notes.push(format!("left in /dev/shm: {}", left.join(", ")));
-        }
+        engine_rows(opts, stop, repeats, engine_ticks, &mut results, &mut notes)?;
     }
 
     let load = meter.finish();
